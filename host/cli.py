@@ -1,0 +1,176 @@
+"""The `pack` command: a table of subcommands, each a small handler `do_x(args)`.
+Errors of any command surface as one line, `pack: <command>: <reason>`, and exit status 1."""
+
+import argparse
+import json
+import pathlib
+import sys
+
+
+class PackError(Exception):
+    """A user-facing failure of a command; its message is one line."""
+
+
+def _write_json(path, obj):
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+
+
+def _scenario(name):
+    from sim_harness.scenario import ScenarioError, load
+    try:
+        return load(name)
+    except ScenarioError as e:
+        raise PackError(str(e)) from None
+
+
+# ---- sim ---------------------------------------------------------------------------------
+def do_sim(args):
+    from sim_harness import plots, record, runner
+    from sim_harness.placement import PlacementError
+    sc = _scenario(args.scenario)
+    if args.seed is not None:
+        sc.seed = args.seed
+    if args.duration_s is not None:
+        sc.duration_s = args.duration_s
+    try:
+        run = runner.run(sc, controller=args.controller)
+    except (PlacementError, ValueError) as e:
+        raise PackError("%s: %s" % (sc.name, e)) from None
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    traj = record.write_csv(run, out / ("%s.csv" % sc.name))
+    fig = plots.run_figure(run, out / ("%s.png" % sc.name))
+    summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
+                   seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
+    _write_json(args.json or out / ("%s.json" % sc.name), summary)
+    print(record.summary_text(run))
+    print("wrote %s, %s, %s" % (traj, fig, args.json or out / ("%s.json" % sc.name)))
+    return 0 if summary["success"] else 2
+
+
+def add_sim(p):
+    p.add_argument("--scenario", default="obstacle-course",
+                   help="built-in scenario name or a TOML file (default: obstacle-course)")
+    p.add_argument("--controller", help="controller name (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--out", default="out", help="folder for the trajectory, figure and summary")
+    p.add_argument("--json", help="also write the summary here")
+
+
+# ---- scenarios ---------------------------------------------------------------------------
+def do_scenarios(args):
+    import tomllib
+    from sim_harness.scenario import SCENARIO_DIR, names
+    for n in names():
+        doc = tomllib.loads((SCENARIO_DIR / (n + ".toml")).read_text())
+        print("%-18s %s" % (n, doc.get("description", "")))
+    return 0
+
+
+def add_scenarios(p):
+    pass
+
+
+# ---- montecarlo --------------------------------------------------------------------------
+def do_montecarlo(args):
+    from sim_harness import montecarlo, plots
+    from shared_algo.controller import CONTROLLERS
+    from shared_algo.params import PRESETS
+    if args.preset not in PRESETS:
+        raise PackError("--preset: unknown preset %r (known: %s)" % (args.preset, ", ".join(sorted(PRESETS))))
+    if args.controller not in CONTROLLERS:
+        raise PackError("--controller: unknown controller %r (known: %s)"
+                        % (args.controller, ", ".join(sorted(CONTROLLERS))))
+    if args.trials < 1 or args.workers < 0:
+        raise PackError("--trials must be at least 1 and --workers at least 0")
+    sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
+                                   controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
+    rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
+                                        progress=not args.quiet)
+    hist = pathlib.Path(args.hist or pathlib.Path(args.json).with_suffix(".png"))
+    hist.parent.mkdir(parents=True, exist_ok=True)
+    plots.settle_histogram({args.controller: results}, hist)
+    rep["histogram"] = str(hist)
+    _write_json(args.json, rep)
+    if args.trials_json:
+        _write_json(args.trials_json, results)
+    s = rep["settle_s"]
+    print("%d trials, %s, %s, %.0f deg tilt, %.0f s horizon: success %.1f%%, below 2 deg %.1f%%"
+          % (rep["trials"], rep["controller"], rep["preset"], rep["tilt_deg"], rep["horizon_s"],
+             100 * rep["success_rate"], 100 * rep["below_2deg_rate"]))
+    if s["n"]:
+        print("time to below 2 deg: median %.2f s, p95 %.2f s, max %.2f s" % (s["median"], s["p95"], s["max"]))
+    print("failures: %s; worst residual %.1e m; node jumps %d; wall %.1f s on %d workers (%.0f steps/s)"
+          % (rep["failures"] or "none", rep["max_residual_m"], rep["node_jumps"], rep["wall_s"],
+             rep["workers"], rep["steps_per_s"]))
+    print("wrote %s, %s" % (args.json, hist))
+    return 0
+
+
+def add_montecarlo(p):
+    p.add_argument("--trials", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    p.add_argument("--preset", default="paper-sim")
+    p.add_argument("--tilt-deg", type=float, default=10.0)
+    p.add_argument("--horizon-s", type=float, default=15.0)
+    p.add_argument("--rate-hz", type=float, default=50.0)
+    p.add_argument("--controller", default="toggle")
+    p.add_argument("--json", default="out/montecarlo.json")
+    p.add_argument("--hist", help="settle-time histogram PNG (default: next to --json)")
+    p.add_argument("--trials-json", help="also write every trial's summary here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+# ---- bench -------------------------------------------------------------------------------
+def do_bench(args):
+    from sim_harness import bench
+    bench.main(trials=args.trials, workers=args.workers or None, micropython=not args.no_micropython)
+    return 0
+
+
+def add_bench(p):
+    p.add_argument("--trials", type=int, default=1000, help="trials of the Monte-Carlo timing")
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--no-micropython", action="store_true", help="skip the on-interpreter benchmark")
+
+
+COMMANDS = {
+    "sim": (do_sim, add_sim, "simulate one scenario: trajectory CSV, figure and summary"),
+    "scenarios": (do_scenarios, add_scenarios, "list the built-in scenarios"),
+    "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
+    "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
+}
+
+
+def parser():
+    ap = argparse.ArgumentParser(prog="pack", description="Robotic pack toolkit: simulate, study, "
+                                 "flash and run six communication-free load-carrying robots.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, add, help_text) in COMMANDS.items():
+        add(sub.add_parser(name, help=help_text, description=help_text))
+    return ap
+
+
+def main(argv=None):
+    ap = parser()
+    args = ap.parse_args(argv)
+    if not args.command:
+        ap.print_help()
+        return 1
+    handler = COMMANDS[args.command][0]
+    try:
+        return handler(args)
+    except PackError as e:
+        print("pack: %s: %s" % (args.command, e), file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("pack: %s: interrupted" % args.command, file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

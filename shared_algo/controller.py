@@ -1,0 +1,149 @@
+# The per-agent controller of Section IV (Eq. 6): toggled balancing, obstacle repulsion,
+# goal attraction, the compression rule of Fig. 10, a speed limit and a stop band.
+# One instance per agent; it sees only that agent's Measurement (shared_algo.sensing).
+
+import math
+
+from shared_algo.params import side_of
+
+
+class ToggleController:
+    """The paper's controller. step(m) -> (vx, vy) world-frame velocity [m/s].
+
+    delta  the toggle of Sec. IV.B: +1 moves towards the node's floor projection, -1 away;
+           it starts at +1 to lift (-1 to lower) and flips whenever the last balancing step
+           moved the node the wrong way.
+    """
+
+    name = "toggle"
+
+    def __init__(self, agent, params):
+        self.agent = agent
+        self.side = side_of(agent)  # which side of the Fig. 10 line this agent belongs on
+        self.set_params(params)
+        self.reset()
+
+    def set_params(self, p):
+        self.k1 = p["k1"]
+        self.k2 = p["k2"]
+        self.k3 = p["k3"]
+        self.v_max = p["v_max"]
+        self.node_z = p["node_z"]
+        self.z_tol = p["z_tol"]
+        self.goal_tol = p["goal_tol"]
+        self.goal_slow = p["goal_slow"]
+        self.deadband = p["toggle_deadband"]
+        self.radius = p["agent_radius"]
+        self.min_clear = p["min_clearance"]
+        self.margin = p["compression_margin"]
+
+    def reset(self):
+        self.lifts = 1      # belief: moving towards the projection lifts the node (+1) or not (-1)
+        self.delta = 0      # last applied toggle value (lifts * wanted), 0 while in the stop band
+        self.prev_z = 0.0
+        self.prev_want = 0  # height change the last step was meant to make: +1 up, -1 down, 0 none
+        self.flips = 0
+        self.at_rest = False
+
+    def step(self, m):
+        z = m.node_z
+        err = self.node_z - z
+        want = 0
+        if err > self.z_tol:
+            want = 1
+        elif err < -self.z_tol:
+            want = -1
+        # toggle rule (Sec. IV.B): the last step moved the node against its intent -> flip
+        if self.prev_want != 0:
+            dz = z - self.prev_z
+            if dz * self.prev_want < -self.deadband:
+                self.lifts = -self.lifts
+                self.flips += 1
+        self.prev_z = z
+        self.prev_want = want
+        delta = self.lifts * want
+        self.delta = delta
+
+        # goal term k3 * v_goal_hat, slowed near the goal
+        gx = m.goal_dx
+        gy = m.goal_dy
+        gd = math.sqrt(gx * gx + gy * gy)
+        goal_reached = gd <= self.goal_tol
+        if want == 0 and goal_reached:  # stop band: level enough and there
+            self.at_rest = True
+            return 0.0, 0.0
+        self.at_rest = False
+        vx = vy = 0.0
+        if not goal_reached:
+            s = self.k3 / gd
+            if gd < self.goal_slow:
+                s *= gd / self.goal_slow
+            vx = s * gx
+            vy = s * gy
+
+        # balancing term k1 * delta * v_b_hat; v_b points to the node's floor projection
+        bx = m.node_dx
+        by = m.node_dy
+        bd = math.sqrt(bx * bx + by * by)
+        if delta != 0 and bd > 1e-9:
+            s = self.k1 * delta / bd
+            vx += s * bx
+            vy += s * by
+
+        # obstacle term k2 * v_obs: each return pushes away, inversely to clearance squared
+        k2 = self.k2
+        for k in range(m.n_obs):
+            ox = m.obs_dx[k]
+            oy = m.obs_dy[k]
+            d = math.sqrt(ox * ox + oy * oy)
+            if d <= 0.0:
+                continue
+            c = d - self.radius
+            if c < self.min_clear:
+                c = self.min_clear
+            s = k2 / (c * c * d)
+            vx -= s * ox
+            vy -= s * oy
+
+        vx, vy = self._compression_rule(m, vx, vy)
+
+        # speed limit
+        v = math.sqrt(vx * vx + vy * vy)
+        if v > self.v_max:
+            s = self.v_max / v
+            vx *= s
+            vy *= s
+        return vx, vy
+
+    def _compression_rule(self, m, vx, vy):
+        # Fig. 10: stay on own side of the line through the node's and the load centre's
+        # floor projections. u: unit vector centre -> node; n: unit normal to own side.
+        ux = m.node_dx - m.centre_dx
+        uy = m.node_dy - m.centre_dy
+        ud = math.sqrt(ux * ux + uy * uy)
+        if ud < 1e-9:
+            return vx, vy
+        ux /= ud
+        uy /= ud
+        nx = -self.side * uy
+        ny = self.side * ux
+        dist = -(m.centre_dx * nx + m.centre_dy * ny)  # own distance to the line, + on own side
+        if dist < self.margin:
+            # inside the margin the velocity across the line must point back out, the more so
+            # the deeper in: a barrier, since the line itself moves with the load
+            need = self.k1 * (1.0 - dist / self.margin)
+            vn = vx * nx + vy * ny
+            if vn < need:
+                vx += (need - vn) * nx
+                vy += (need - vn) * ny
+        return vx, vy
+
+
+CONTROLLERS = {"toggle": ToggleController}
+
+
+def make_controller(name, agent, params):
+    """A new controller instance by registry name."""
+    if name not in CONTROLLERS:
+        raise ValueError("unknown controller %r (known: %s)" % (name, ", ".join(sorted(CONTROLLERS))))
+    return CONTROLLERS[name](agent, params)

@@ -1,0 +1,163 @@
+"""What a run is judged by: tilt of the load normal over time, time to first get below the
+tilt bound and time after which it stays below, node height errors, closest agent-agent and
+agent-obstacle clearances, compression-rule (Fig. 10) violations, constraint residual, node
+jumps (an independent check that the load never changed assembly branch), goal error."""
+
+import math
+
+from shared_algo.params import N_AGENTS, side_of
+from shared_algo.sensing import inside_polygon, nearest_on_polygon
+
+TILT_BOUND_DEG = 2.0       # Section VI.A: "an angle under 2 degrees"
+RESIDUAL_BOUND_M = 1e-9    # worst constraint residual allowed after any step
+FALL_TILT_DEG = 30.0       # beyond this the load is taken to have slid off
+
+
+class Metrics:
+    def __init__(self, sc, geometry, goal):
+        self.goal = goal
+        self.has_goal = sc.goal is not None
+        self.goal_tol = sc.goal_tol_m
+        self.discs = sc.discs
+        self.polys = sc.polygons
+        self.radius = geometry["agent_radius_m"]
+        self.node_z = sc.controller_params()["node_z"]
+        self.dt = 1.0 / sc.rate_hz
+        self.first_below_s = None   # first time tilt < bound [s]
+        self.last_above_s = None    # last time tilt >= bound [s]
+        self.max_tilt_deg = 0.0
+        self.min_agent_clearance_m = math.inf
+        self.min_obstacle_clearance_m = math.inf
+        self.compression_violations = 0  # agent-ticks on the wrong side of the Fig. 10 line
+        self.max_residual_m = 0.0
+        self.blocked_ticks = 0
+        self.node_jumps = 0
+        self.travel_m = [0.0] * N_AGENTS
+        self._prev = None
+        self.t_end = 0.0
+
+    def observe(self, t, tilt, pack, frac):
+        if tilt < TILT_BOUND_DEG:
+            if self.first_below_s is None:
+                self.first_below_s = t
+        else:
+            self.last_above_s = t
+        if tilt > self.max_tilt_deg:
+            self.max_tilt_deg = tilt
+        if frac < 1.0:
+            self.blocked_ticks += 1
+        self.t_end = t
+        ax, ay = pack.ax, pack.ay
+        r = pack.worst_residual()
+        if r > self.max_residual_m:
+            self.max_residual_m = r
+        # closest pair of agents, footprint to footprint
+        best = math.inf
+        for i in range(N_AGENTS):
+            xi, yi = ax[i], ay[i]
+            for k in range(i + 1, N_AGENTS):
+                dx = ax[k] - xi
+                dy = ay[k] - yi
+                d = dx * dx + dy * dy
+                if d < best:
+                    best = d
+        c = math.sqrt(best) - 2.0 * self.radius
+        if c < self.min_agent_clearance_m:
+            self.min_agent_clearance_m = c
+        if self.discs or self.polys:
+            for i in range(N_AGENTS):
+                for ox, oy, orad in self.discs:
+                    c = math.hypot(ax[i] - ox, ay[i] - oy) - orad - self.radius
+                    if c < self.min_obstacle_clearance_m:
+                        self.min_obstacle_clearance_m = c
+                for poly in self.polys:
+                    qx, qy = nearest_on_polygon(ax[i], ay[i], poly)
+                    c = math.hypot(ax[i] - qx, ay[i] - qy) - self.radius
+                    if inside_polygon(ax[i], ay[i], poly):
+                        c = -c - 2 * self.radius
+                    if c < self.min_obstacle_clearance_m:
+                        self.min_obstacle_clearance_m = c
+        # Fig. 10: each agent on its own side of the line node projection - centre projection
+        cx = (pack.nx[0] + pack.nx[1] + pack.nx[2]) / 3.0
+        cy = (pack.ny[0] + pack.ny[1] + pack.ny[2]) / 3.0
+        for i in range(N_AGENTS):
+            j = i >> 1
+            ux = pack.nx[j] - cx
+            uy = pack.ny[j] - cy
+            if side_of(i) * (ux * (ay[i] - cy) - uy * (ax[i] - cx)) < 0.0:
+                self.compression_violations += 1
+        # jumps: a node may not move much farther than the agents did this tick
+        nodes = (pack.nx[0], pack.ny[0], pack.nz[0], pack.nx[1], pack.ny[1], pack.nz[1],
+                 pack.nx[2], pack.ny[2], pack.nz[2])
+        if self._prev is not None:
+            pax, pay, pn = self._prev
+            agent_move = 0.0
+            for i in range(N_AGENTS):
+                d = math.hypot(ax[i] - pax[i], ay[i] - pay[i])
+                self.travel_m[i] += d
+                if d > agent_move:
+                    agent_move = d
+            for j in range(3):
+                d = math.sqrt((nodes[3 * j] - pn[3 * j]) ** 2 + (nodes[3 * j + 1] - pn[3 * j + 1]) ** 2
+                              + (nodes[3 * j + 2] - pn[3 * j + 2]) ** 2)
+                if d > 20.0 * agent_move + 1e-3:
+                    self.node_jumps += 1
+        self._prev = (ax[:], ay[:], nodes)
+
+    def finish(self, pack, controllers):
+        c = pack.centre()
+        self.final_tilt_deg = pack.tilt_deg()
+        self.goal_error_m = math.hypot(c[0] - self.goal[0], c[1] - self.goal[1])
+        self.node_height_error_m = max(abs(z - self.node_z) for z in pack.nz)
+        self.flips = sum(getattr(k, "flips", 0) for k in controllers)
+        self.blocked_moves = pack.blocked_steps
+
+    @property
+    def settle_s(self):
+        """Time after which the tilt stays below the bound [s], or None if it ends above."""
+        if self.last_above_s is None:
+            return 0.0
+        if self.last_above_s >= self.t_end:
+            return None
+        return self.last_above_s + self.dt
+
+    def failures(self):
+        """Reasons this run failed, [] when it succeeded."""
+        out = []
+        if self.first_below_s is None:
+            out.append("never_below_%gdeg" % TILT_BOUND_DEG)
+        if self.min_agent_clearance_m < 0.0 or self.min_obstacle_clearance_m < 0.0:
+            out.append("collision")
+        if self.compression_violations or self.max_tilt_deg > FALL_TILT_DEG:
+            out.append("load_would_fall")
+        if self.max_residual_m > RESIDUAL_BOUND_M:
+            out.append("constraint_violation")
+        if self.node_jumps:
+            out.append("branch_jump")
+        if self.blocked_ticks:
+            out.append("load_could_not_follow")
+        if self.has_goal and self.goal_error_m > self.goal_tol:
+            out.append("goal_not_reached")
+        return out
+
+    def summary(self):
+        """A JSON-ready dict of the run's figures."""
+        return {
+            "success": not self.failures(),
+            "failures": self.failures(),
+            "first_below_2deg_s": self.first_below_s,
+            "settle_s": self.settle_s,
+            "final_tilt_deg": self.final_tilt_deg,
+            "max_tilt_deg": self.max_tilt_deg,
+            "node_height_error_m": self.node_height_error_m,
+            "min_agent_clearance_m": self.min_agent_clearance_m,
+            "min_obstacle_clearance_m": (None if math.isinf(self.min_obstacle_clearance_m)
+                                         else self.min_obstacle_clearance_m),
+            "compression_violations": self.compression_violations,
+            "max_residual_m": self.max_residual_m,
+            "node_jumps": self.node_jumps,
+            "blocked_ticks": self.blocked_ticks,
+            "goal_error_m": self.goal_error_m,
+            "travel_m": max(self.travel_m),
+            "toggle_flips": self.flips,
+        }

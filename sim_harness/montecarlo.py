@@ -1,0 +1,111 @@
+"""The Monte-Carlo study of Section VI.A: N seeded random trials (random tilt direction, yaw and
+agent placement) of re-balancing a tilted load, in parallel processes. Trial k's seed depends
+only on (seed, k), so the same seed gives the same trials on any number of workers."""
+
+import hashlib
+import math
+import multiprocessing
+import os
+import statistics
+import time
+
+from sim_harness import runner
+from sim_harness.scenario import Scenario
+
+
+def trial_seed(seed, k):
+    """The seed of trial k of a study seeded with `seed`."""
+    return int.from_bytes(hashlib.sha256(b"%d:%d" % (seed, k)).digest()[:8], "little")
+
+
+def study_scenario(preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, controller="toggle",
+                   rate_hz=50.0, spread_jitter_deg=15.0, spread_deg=(), noise_height_m=0.0,
+                   loss=0.0, seed=1):
+    """The scenario every trial of a study shares (start drawn per trial)."""
+    return Scenario(name="montecarlo", preset=preset, seed=seed, tilt_deg=tilt_deg,
+                    duration_s=horizon_s, rate_hz=rate_hz, random_start=True,
+                    spread_jitter_deg=spread_jitter_deg, spread_deg=tuple(spread_deg),
+                    noise_height_m=noise_height_m, loss=loss, controller=controller)
+
+
+def run_trial(args):
+    """One trial: (k, scenario, seed) -> (k, summary dict)."""
+    k, sc, seed = args
+    r = runner.run(sc, record=False, seed=trial_seed(seed, k))
+    s = r.metrics.summary()
+    s["trial"] = k
+    s["tilt_dir_deg"] = math.degrees(r.start.tilt_dir)
+    return k, s
+
+
+def _stats(values):
+    if not values:
+        return {"median": None, "p95": None, "max": None, "n": 0}
+    v = sorted(values)
+    p95 = v[min(len(v) - 1, int(math.ceil(0.95 * len(v))) - 1)]
+    return {"median": statistics.median(v), "p95": p95, "max": v[-1], "n": len(v)}
+
+
+def run_study(sc, trials, seed, workers=None, progress=True):
+    """Run `trials` trials of scenario `sc`; returns (report dict, per-trial summaries)."""
+    workers = workers or os.cpu_count() or 1
+    jobs = [(k, sc, seed) for k in range(trials)]
+    results = [None] * trials
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=trials, unit="trial", desc="%s %s" % (sc.controller, sc.preset))
+    if workers == 1:
+        it = map(run_trial, jobs)
+        pool = None
+    else:
+        pool = multiprocessing.get_context("fork").Pool(workers)
+        it = pool.imap_unordered(run_trial, jobs, chunksize=max(1, trials // (workers * 16)))
+    try:
+        for k, s in it:
+            results[k] = s
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    return report(sc, results, seed, workers, wall), results
+
+
+def report(sc, results, seed, workers, wall):
+    """The study's JSON report from per-trial summaries."""
+    failures = {}
+    for s in results:
+        for f in s["failures"]:
+            failures[f] = failures.get(f, 0) + 1
+    below = [s["first_below_2deg_s"] for s in results if s["first_below_2deg_s"] is not None]
+    stay = [s["settle_s"] for s in results if s["settle_s"] is not None]
+    steps = len(results) * int(round(sc.duration_s * sc.rate_hz))
+    return {
+        "trials": len(results),
+        "controller": sc.controller,
+        "preset": sc.preset,
+        "tilt_deg": sc.tilt_deg,
+        "horizon_s": sc.duration_s,
+        "rate_hz": sc.rate_hz,
+        "seed": seed,
+        "workers": workers,
+        "success_rate": sum(1 for s in results if not s["failures"]) / len(results),
+        "below_2deg_rate": len(below) / len(results),
+        "settle_s": _stats(below),
+        "stays_below_s": _stats(stay),
+        "failures": failures,
+        "max_residual_m": max(s["max_residual_m"] for s in results),
+        "node_jumps": sum(s["node_jumps"] for s in results),
+        "collisions": failures.get("collision", 0),
+        "compression_violations": sum(s["compression_violations"] for s in results),
+        "final_tilt_deg": _stats([s["final_tilt_deg"] for s in results]),
+        "wall_s": wall,
+        "steps": steps,
+        "steps_per_s": steps / wall if wall > 0 else None,
+    }

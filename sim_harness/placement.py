@@ -1,0 +1,135 @@
+"""Start configurations: a load pose (centre, yaw, tilt) with the agents placed exactly on their
+rod circles, so every start satisfies the 9 constraints. Random starts draw from a seeded
+`random.Random` only."""
+
+import math
+import random
+
+from shared_algo.params import N_AGENTS
+from sim_harness.kinematics import Pack
+
+MIN_REACH_FRACTION = 0.25  # a start keeps every rod's horizontal reach above this * rod length
+CLEARANCE_MARGIN = 0.02    # agents start at least this far apart, footprint to footprint [m]
+MAX_DRAWS = 200
+
+
+class PlacementError(ValueError):
+    pass
+
+
+def load_nodes(geometry, centre_xy, height, yaw, tilt, tilt_dir):
+    """Node positions [(x, y, z)] of a load with its centre at (centre_xy, height) [m], yaw [rad],
+    its normal tilted by `tilt` [rad] towards azimuth `tilt_dir` [rad]. Nodes are CCW from above."""
+    R = geometry["circumradius_m"]
+    # Rodrigues rotation taking z to n = (sin t cos d, sin t sin d, cos t): axis (-sin d, cos d, 0)
+    kx, ky = -math.sin(tilt_dir), math.cos(tilt_dir)
+    c, s = math.cos(tilt), math.sin(tilt)
+    nodes = []
+    for j in range(3):
+        a = yaw + math.pi / 2 + 2 * math.pi * j / 3
+        vx, vy = R * math.cos(a), R * math.sin(a)
+        kv = kx * vx + ky * vy            # k . v
+        cz = kx * vy - ky * vx            # (k x v)_z; (k x v)_xy = 0 since k, v are horizontal
+        x = vx * c + kx * kv * (1 - c)
+        y = vy * c + ky * kv * (1 - c)
+        z = cz * s
+        nodes.append((centre_xy[0] + x, centre_xy[1] + y, height + z))
+    return nodes
+
+
+def highest_start(geometry, tilt):
+    """Highest load-centre height [m] at which a load tilted by `tilt` [rad] can be assembled
+    with every rod's reach above MIN_REACH_FRACTION of its length."""
+    L = geometry["rod_m"]
+    rise = L * math.sqrt(1.0 - MIN_REACH_FRACTION ** 2)
+    return geometry["joint_z_m"] + rise - geometry["circumradius_m"] * math.sin(tilt)
+
+
+def place_agents(geometry, nodes, spreads_deg):
+    """Agent centres on each node's rod circle: agent 2j at spread[2j] clockwise of the node's
+    radial line (seen from the load centre), agent 2j+1 counter-clockwise."""
+    cx = sum(n[0] for n in nodes) / 3.0
+    cy = sum(n[1] for n in nodes) / 3.0
+    L, z0 = geometry["rod_m"], geometry["joint_z_m"]
+    ax, ay = [0.0] * N_AGENTS, [0.0] * N_AGENTS
+    for j, (x, y, z) in enumerate(nodes):
+        rise = z - z0
+        if not 0.0 < rise < L:
+            raise PlacementError("node %d at %.3f m cannot be reached by %.3f m rods" % (j, z, L))
+        reach = math.sqrt(L * L - rise * rise)
+        theta = math.atan2(y - cy, x - cx)
+        for i, sign in ((2 * j, -1), (2 * j + 1, 1)):
+            a = theta + sign * math.radians(spreads_deg[i])
+            ax[i] = x + reach * math.cos(a)
+            ay[i] = y + reach * math.sin(a)
+    return ax, ay
+
+
+def check_start(geometry, ax, ay, nodes):
+    """The problem with a start, or None: footprints overlap, a rod nearly vertical."""
+    r = geometry["agent_radius_m"]
+    for i in range(N_AGENTS):
+        for k in range(i + 1, N_AGENTS):
+            d = math.hypot(ax[i] - ax[k], ay[i] - ay[k]) - 2 * r
+            if d < CLEARANCE_MARGIN:
+                return "agents %d and %d start %.3f m apart (footprint to footprint)" % (i, k, d)
+    L = geometry["rod_m"]
+    for i in range(N_AGENTS):
+        x, y, _ = nodes[i >> 1]
+        if math.hypot(x - ax[i], y - ay[i]) < MIN_REACH_FRACTION * L:
+            return "agent %d's rod is nearly vertical" % i
+    return None
+
+
+class Start:
+    """A start configuration: agents ax, ay [m], headings [rad], nodes [(x, y, z)] [m], pack
+    (a kinematics.Pack set to it), and notes (what was changed from the request, if anything)."""
+
+    def __init__(self, ax, ay, headings, nodes, pack, tilt_dir, yaw, spreads, height, notes):
+        self.ax, self.ay, self.headings, self.nodes, self.pack = ax, ay, headings, nodes, pack
+        self.tilt_dir, self.yaw, self.spreads, self.height, self.notes = tilt_dir, yaw, spreads, height, notes
+
+
+def start_configuration(sc, rng=None):
+    """The start of scenario `sc`. With sc.random_start, tilt direction, yaw and spreads are drawn
+    from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid."""
+    g = sc.geometry
+    rng = rng if rng is not None else random.Random(sc.seed)
+    tilt = math.radians(sc.tilt_deg)
+    notes = []
+    height = sc.height_m if sc.height_m is not None else g["node_z_m"]
+    top = highest_start(g, tilt)
+    if height > top:
+        if sc.height_m is not None:
+            raise PlacementError("start.height_m: %.3f m is too high for a %.1f deg tilt with %.3f m rods "
+                                 "(at most %.3f m)" % (height, sc.tilt_deg, g["rod_m"], top))
+        notes.append("start lowered from %.3f m to %.3f m: a %.1f deg tilt cannot be assembled higher"
+                     % (height, top, sc.tilt_deg))
+        height = top
+    base = list(sc.spread_deg) if sc.spread_deg else [g["spread_deg"]] * N_AGENTS
+    problem = None
+    for _ in range(MAX_DRAWS if sc.random_start else 1):
+        if sc.random_start:
+            tilt_dir = rng.uniform(0.0, 2 * math.pi)
+            yaw = rng.uniform(0.0, 2 * math.pi)
+            spreads = [s + rng.uniform(-sc.spread_jitter_deg, sc.spread_jitter_deg) for s in base]
+        else:
+            tilt_dir, yaw, spreads = math.radians(sc.tilt_dir_deg), math.radians(sc.yaw_deg), base
+        nodes = load_nodes(g, sc.centre, height, yaw, tilt, tilt_dir)
+        try:
+            ax, ay = place_agents(g, nodes, spreads)
+        except PlacementError as e:
+            problem = str(e)
+            continue
+        problem = check_start(g, ax, ay, nodes)
+        if problem is None:
+            break
+    if problem is not None:
+        raise PlacementError("start: %s" % problem)
+    if sc.heading_deg:
+        headings = [math.radians(h) for h in sc.heading_deg]
+    else:
+        headings = [rng.uniform(-math.pi, math.pi) for _ in range(N_AGENTS)]
+    pack = Pack(g)
+    pack.set_from_nodes(ax, ay, nodes)
+    return Start(ax, ay, headings, nodes, pack, tilt_dir, yaw, spreads, height, notes)

@@ -1,0 +1,46 @@
+"""A run to files: the trajectory as CSV, and a short text summary."""
+
+import csv
+
+HEADER = (["t_s", "tilt_deg"] + ["agent%d_%s_m" % (i, c) for i in range(6) for c in "xy"]
+          + ["node%d_%s_m" % (j, c) for j in range(3) for c in "xyz"])
+
+
+def write_csv(run, path):
+    """One row per tick: time, tilt, agent positions, node positions."""
+    tr = run.trace
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(HEADER)
+        for t, tilt, a, n in zip(tr.t, tr.tilt, tr.agents, tr.nodes):
+            w.writerow(["%.4f" % t, "%.5f" % tilt] + ["%.6f" % v for v in a] + ["%.6f" % v for v in n])
+    return path
+
+
+def read_csv(path):
+    """Rows of a trajectory CSV as dicts of floats."""
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def summary_text(run):
+    s = run.metrics.summary()
+    sc = run.scenario
+
+    def sec(v):
+        return "never" if v is None else "%.2f s" % v
+    lines = [
+        "%s (%s, %s controller, seed %d, %.0f s): %s" % (
+            sc.name, sc.preset, run.controllers[0].name, sc.seed, sc.duration_s,
+            "SUCCESS" if s["success"] else "FAILED: " + ", ".join(s["failures"])),
+        "  tilt %.1f -> %.2f deg; below 2 deg after %s, stays below after %s" % (
+            sc.tilt_deg, s["final_tilt_deg"], sec(s["first_below_2deg_s"]), sec(s["settle_s"])),
+        "  goal error %.3f m; node height error %.1f mm; closest agents %.3f m; closest obstacle %s" % (
+            s["goal_error_m"], 1000 * s["node_height_error_m"], s["min_agent_clearance_m"],
+            "-" if s["min_obstacle_clearance_m"] is None else "%.3f m" % s["min_obstacle_clearance_m"]),
+        "  compression violations %d; worst constraint residual %.1e m; node jumps %d; blocked ticks %d" % (
+            s["compression_violations"], s["max_residual_m"], s["node_jumps"], s["blocked_ticks"]),
+    ]
+    for n in run.start.notes:
+        lines.append("  note: " + n)
+    return "\n".join(lines)

@@ -1,0 +1,146 @@
+"""The closed loop of Section IV: each tick, the one sensing function builds every agent's
+measurement from the full state, six independent shared_algo controllers act, the agents move
+(speed and wheel limits), and the 6-PPSS kinematics carry the load with them.
+
+    for each tick:  state -> sense() x6 -> controller.step() x6 -> wheels -> Pack.move_agents()
+"""
+
+import math
+import random
+
+from shared_algo import omni
+from shared_algo.controller import make_controller
+from shared_algo.params import N_AGENTS
+from shared_algo.sensing import Measurement, PackState, sense
+from sim_harness.metrics import Metrics
+from sim_harness.placement import start_configuration
+
+
+class Trace:
+    """Per-tick record of a run. t [s]; tilt [deg]; agents [(x0, y0, ..., x5, y5)] [m];
+    nodes [(x0, y0, z0, ..., z2)] [m]."""
+
+    def __init__(self):
+        self.t = []
+        self.tilt = []
+        self.agents = []
+        self.nodes = []
+
+    def add(self, t, tilt, pack):
+        self.t.append(t)
+        self.tilt.append(tilt)
+        self.agents.append(tuple(v for i in range(N_AGENTS) for v in (pack.ax[i], pack.ay[i])))
+        self.nodes.append(tuple(v for j in range(3) for v in (pack.nx[j], pack.ny[j], pack.nz[j])))
+
+
+class Run:
+    """One simulated run of a scenario: `start`, `metrics` (sim_harness.metrics.Metrics), `trace`
+    (a Trace, or None when not recorded) and the controllers used."""
+
+    def __init__(self, scenario, start, metrics, trace, controllers):
+        self.scenario, self.start, self.metrics, self.trace, self.controllers = (
+            scenario, start, metrics, trace, controllers)
+
+
+def world_state(sc, pack, headings, state=None):
+    """Fill a shared_algo PackState from the simulator's pack (the full information)."""
+    state = state if state is not None else PackState()
+    state.ax[:] = pack.ax
+    state.ay[:] = pack.ay
+    state.heading[:] = headings
+    state.nx[:] = pack.nx
+    state.ny[:] = pack.ny
+    state.nz[:] = pack.nz
+    state.discs = sc.discs
+    state.polys = sc.polygons
+    if sc.goal is not None:
+        state.goal_x, state.goal_y = sc.goal
+    return state
+
+
+def add_noise(m, rng, height_sd, position_sd):
+    """Measurement noise of the simulator's sensor model (seeded rng), in place."""
+    if height_sd > 0.0:
+        m.node_z += rng.gauss(0.0, height_sd)
+    if position_sd > 0.0:
+        m.node_dx += rng.gauss(0.0, position_sd)
+        m.node_dy += rng.gauss(0.0, position_sd)
+        m.centre_dx += rng.gauss(0.0, position_sd)
+        m.centre_dy += rng.gauss(0.0, position_sd)
+
+
+def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None):
+    """Simulate scenario `sc`. `controller` overrides sc.controller; `seed` overrides sc.seed for
+    the start draw, headings, noise and loss (each from its own seeded generator);
+    `on_tick(t, pack)` is called after each tick (disturbances, visualisers)."""
+    seed = sc.seed if seed is None else seed
+    start = start if start is not None else start_configuration(sc, random.Random(seed))
+    pack = start.pack
+    headings = start.headings
+    rng = random.Random(seed * 7919 + 1)  # noise and loss
+    g = sc.geometry
+    params = sc.controller_params()
+    name = controller or sc.controller
+    controllers = [make_controller(name, i, params) for i in range(N_AGENTS)]
+    meas = [Measurement() for _ in range(N_AGENTS)]
+    wheels = omni.Omni()
+    wheel_out = [0.0, 0.0, 0.0]
+    dt = 1.0 / sc.rate_hz
+    n_steps = int(round((horizon_s if horizon_s is not None else sc.duration_s) * sc.rate_hz))
+    if sc.goal is None:
+        c = pack.centre()
+        goal = (c[0], c[1])
+    else:
+        goal = sc.goal
+    state = world_state(sc, pack, headings)
+    state.goal_x, state.goal_y = goal
+    radius = g["agent_radius_m"]
+    metrics = Metrics(sc, g, goal)
+    trace = Trace() if record else None
+    vel = [0.0] * (2 * N_AGENTS)
+    stale = [0] * N_AGENTS
+    timeout_ticks = max(1, int(round(0.25 * sc.rate_hz)))  # firmware stops after 250 ms of silence
+    tilt = pack.tilt_deg()
+    metrics.observe(0.0, tilt, pack, 1.0)
+    if trace is not None:
+        trace.add(0.0, tilt, pack)
+    noisy = sc.noise_height_m > 0.0 or sc.noise_position_m > 0.0
+    new_ax = [0.0] * N_AGENTS
+    new_ay = [0.0] * N_AGENTS
+    for step in range(1, n_steps + 1):
+        t = step * dt
+        state.t = t
+        state.ax[:] = pack.ax
+        state.ay[:] = pack.ay
+        state.nx[:] = pack.nx
+        state.ny[:] = pack.ny
+        state.nz[:] = pack.nz
+        for i in range(N_AGENTS):
+            if sc.loss > 0.0 and rng.random() < sc.loss:
+                stale[i] += 1
+                if stale[i] >= timeout_ticks:
+                    vel[2 * i] = vel[2 * i + 1] = 0.0
+            else:
+                stale[i] = 0
+                m = sense(state, i, sc.sensor_range_m, radius, meas[i])
+                if noisy:
+                    add_noise(m, rng, sc.noise_height_m, sc.noise_position_m)
+                vx, vy = controllers[i].step(m)
+                # the robot's wheels: world velocity -> body frame -> wheel speeds, clamped
+                h = headings[i]
+                bx, by = omni.world_to_body(vx, vy, h)
+                wheels.inverse(bx, by, 0.0, wheel_out)
+                s = wheels.limit(wheel_out)
+                vel[2 * i] = vx * s
+                vel[2 * i + 1] = vy * s
+            new_ax[i] = pack.ax[i] + vel[2 * i] * dt
+            new_ay[i] = pack.ay[i] + vel[2 * i + 1] * dt
+        frac = pack.move_agents(new_ax, new_ay)
+        tilt = pack.tilt_deg()
+        metrics.observe(t, tilt, pack, frac)
+        if trace is not None:
+            trace.add(t, tilt, pack)
+        if on_tick is not None:
+            on_tick(t, pack)
+    metrics.finish(pack, controllers)
+    return Run(sc, start, metrics, trace, controllers)

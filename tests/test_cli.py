@@ -1,0 +1,38 @@
+"""The `pack` command as a user runs it."""
+import json
+import subprocess
+import sys
+
+from host.cli import main
+
+
+def test_help_on_every_command():
+    for cmd in ("sim", "scenarios", "montecarlo", "bench"):
+        r = subprocess.run([sys.executable, "-m", "host.cli", cmd, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0 and "usage: pack " + cmd in r.stdout
+
+
+def test_sim_writes_figure_trajectory_summary(tmp_path, capsys):
+    rc = main(["sim", "--scenario", "balance", "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "SUCCESS" in out
+    s = json.loads((tmp_path / "balance.json").read_text())
+    assert s["success"] and s["first_below_2deg_s"] < 15
+    assert (tmp_path / "balance.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "balance.csv").read_text().startswith("t_s,tilt_deg,agent0_x_m")
+
+
+def test_bad_scenario_is_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sim]\nrate_hz = -3\n")
+    rc = main(["sim", "--scenario", str(bad), "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1
+    assert err.startswith("pack: sim: ") and "sim.rate_hz" in err and "\n" not in err
+
+
+def test_unknown_preset_is_one_line_error(capsys):
+    assert main(["montecarlo", "--preset", "moon", "--trials", "1"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("pack: montecarlo: --preset: unknown preset 'moon'")

@@ -1,0 +1,31 @@
+"""The Monte-Carlo study: repeatable on any worker count, and the report has the fields."""
+import json
+
+from host.cli import main
+from sim_harness import montecarlo
+
+
+def test_same_trials_on_any_worker_count():
+    sc = montecarlo.study_scenario(horizon_s=2.0)
+    rep1, res1 = montecarlo.run_study(sc, 8, seed=3, workers=1, progress=False)
+    rep2, res2 = montecarlo.run_study(sc, 8, seed=3, workers=2, progress=False)
+    assert res1 == res2
+    _, res3 = montecarlo.run_study(sc, 8, seed=4, workers=1, progress=False)
+    assert [r["tilt_dir_deg"] for r in res1] != [r["tilt_dir_deg"] for r in res3]
+
+
+def test_cli_writes_report_and_histogram(tmp_path, capsys):
+    out = tmp_path / "mc.json"
+    rc = main(["montecarlo", "--trials", "20", "--seed", "1", "--workers", "2", "--horizon-s", "5",
+               "--json", str(out), "--quiet"])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    for k in ("trials", "controller", "success_rate", "settle_s", "failures", "wall_s"):
+        assert k in rep
+    assert rep["trials"] == 20 and rep["controller"] == "toggle"
+    assert set(rep["settle_s"]) >= {"median", "p95", "max"}
+    assert rep["success_rate"] == 1.0, rep["failures"]
+    assert rep["settle_s"]["max"] < 5.0
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "success 100.0%" in capsys.readouterr().out

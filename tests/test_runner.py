@@ -1,0 +1,92 @@
+"""The closed loop: the paper's behaviour on the built-in scenarios, and what the metrics say."""
+import math
+
+from sim_harness import record, runner, scenario
+from shared_algo.sensing import Measurement, sense
+
+
+def test_balance_rebalances_below_2_degrees():
+    r = runner.run(scenario.load("balance"))
+    m = r.metrics
+    assert m.first_below_s is not None and m.first_below_s < 15.0
+    assert m.final_tilt_deg < 2.0
+    assert m.max_residual_m < 1e-9 and m.node_jumps == 0 and m.compression_violations == 0
+    assert m.node_height_error_m <= r.scenario.controller_params()["z_tol"] + 1e-3
+    assert r.trace.tilt[0] > 9.99
+
+
+def test_obstacle_course_reaches_goal_without_collision():
+    r = runner.run(scenario.load("obstacle-course"))
+    s = r.metrics.summary()
+    assert s["success"], s["failures"]
+    assert s["goal_error_m"] <= r.scenario.goal_tol_m + 1e-9
+    assert s["min_obstacle_clearance_m"] > 0 and s["min_agent_clearance_m"] > 0
+
+
+def test_agents_stop_once_level_and_at_goal():
+    r = runner.run(scenario.load("balance"))
+    last = r.trace.agents[-50:]
+    assert max(abs(a - b) for a, b in zip(last[0], last[-1])) == 0.0
+    assert all(c.at_rest for c in r.controllers)
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    sc = scenario.load("balance")
+    sc.random_start = True
+    a = runner.run(sc, seed=5).trace
+    b = runner.run(sc, seed=5).trace
+    c = runner.run(sc, seed=6).trace
+    assert a.agents == b.agents and a.tilt == b.tilt
+    assert a.agents[0] != c.agents[0]
+
+
+def test_every_controller_steps_once_per_tick():
+    # six controllers, one step each per tick, and their velocities move the agents
+    sc = scenario.load("obstacle-course")
+    seen = []
+
+    class Spy:
+        name = "spy"
+
+        def __init__(self, agent, params):
+            self.agent = agent
+
+        def step(self, m):
+            seen.append((self.agent, m.node_z, m.n_obs))
+            return 0.05, 0.0
+
+    from shared_algo import controller
+    controller.CONTROLLERS["spy"] = Spy
+    try:
+        r = runner.run(sc, controller="spy", horizon_s=0.2)
+    finally:
+        del controller.CONTROLLERS["spy"]
+    assert len(seen) == 6 * 10
+    assert r.trace.agents[-1][0] > r.trace.agents[0][0]  # everyone drove +x
+
+
+def test_noise_and_loss_are_seeded():
+    sc = scenario.load("balance")
+    sc.noise_height_m = 0.002
+    sc.loss = 0.2
+    a = runner.run(sc, record=True)
+    b = runner.run(sc, record=True)
+    assert a.trace.tilt == b.trace.tilt
+    clean = runner.run(scenario.load("balance"))
+    assert a.trace.tilt != clean.trace.tilt
+
+
+def test_trajectory_csv_round_trip(tmp_path):
+    r = runner.run(scenario.load("balance"), horizon_s=1.0)
+    p = record.write_csv(r, tmp_path / "t.csv")
+    rows = record.read_csv(p)
+    assert len(rows) == len(r.trace.t) == 51
+    assert math.isclose(rows[-1]["tilt_deg"], r.trace.tilt[-1], abs_tol=1e-4)
+    assert math.isclose(rows[0]["agent3_y_m"], r.trace.agents[0][7], abs_tol=1e-5)
+
+
+def test_lab_rig_settles_into_its_band():
+    r = runner.run(scenario.load("lab-balance"))
+    band = r.scenario.controller_params()["z_tol"]
+    assert r.metrics.node_height_error_m <= band + 1e-3
+    assert r.metrics.max_residual_m < 1e-9

@@ -1,0 +1,98 @@
+"""Scenario files: the built-ins load, bad files get one-line errors naming the field."""
+import pytest
+
+from sim_harness import scenario
+from sim_harness.placement import PlacementError, start_configuration
+
+
+def test_builtins_load_and_start_assembled():
+    assert {"balance", "obstacle-course", "narrow-passage", "lab-balance"} <= set(scenario.names())
+    for name in scenario.names():
+        sc = scenario.load(name)
+        st = start_configuration(sc)
+        assert max(abs(r) for r in st.pack.residuals()) < 1e-9, name
+        assert abs(st.pack.tilt_deg() - sc.tilt_deg) < 1e-6, name
+
+
+def write(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, field", [
+    ("preset = 'moon'", "preset"),
+    ("[start]\ntilt_deg = 'ten'", "start.tilt_deg"),
+    ("[start]\ntilt_deg = 80.0", "start.tilt_deg"),
+    ("[start]\ncentre = [1.0]", "start.centre"),
+    ("[start]\ncolour = 'red'", "start.colour"),
+    ("[goal]\nxy = [1.0, 'x']", "goal.xy"),
+    ("[sim]\nrate_hz = 0.0", "sim.rate_hz"),
+    ("[sim]\nloss = 1.5", "sim.loss"),
+    ("[controller]\nk9 = 1.0", "controller.k9"),
+    ("[controller]\nname = 'magic'", "controller.name"),
+    ("[[obstacles]]\ndisc = [1.0, 2.0, -1.0]", "obstacles[0].disc"),
+    ("[[obstacles]]\npolygon = [[0.0, 0.0], [1.0, 0.0]]", "obstacles[0].polygon"),
+    ("[[obstacles]]\nbox = [1.0]", "obstacles[0]"),
+    ("seed = 1.5", "seed"),
+    ("nonsense = 3", "nonsense"),
+])
+def test_bad_field_is_named(tmp_path, text, field):
+    p = write(tmp_path, text)
+    with pytest.raises(scenario.ScenarioError) as e:
+        scenario.load(p)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert str(p) in msg and field in msg, msg
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    p = write(tmp_path, "this is = = not toml")
+    with pytest.raises(scenario.ScenarioError, match="not valid TOML"):
+        scenario.load(p)
+    with pytest.raises(scenario.ScenarioError, match="no such scenario"):
+        scenario.load(tmp_path / "absent.toml")
+
+
+def test_full_file_parses(tmp_path):
+    p = write(tmp_path, """
+name = "mine"
+preset = "lab"
+seed = 9
+[start]
+centre = [1.0, 2.0]
+height_m = 0.38
+tilt_deg = 4
+spread_deg = [50, 55, 60, 65, 70, 60]
+heading_deg = [0, 10, 20, 30, 40, 50]
+[goal]
+xy = [3, 2]
+tol_m = 0.1
+[[obstacles]]
+disc = [2.0, 2.0, 0.1]
+[[obstacles]]
+polygon = [[0, 0], [1, 0], [1, 1]]
+[sim]
+duration_s = 5
+sensor_range_m = 0.3
+noise_height_m = 0.001
+[controller]
+name = "toggle"
+k1 = 0.05
+""")
+    sc = scenario.load(p)
+    assert sc.name == "mine" and sc.preset == "lab" and sc.seed == 9
+    assert sc.centre == (1.0, 2.0) and sc.goal == (3.0, 2.0) and sc.goal_tol_m == 0.1
+    assert sc.discs == [(2.0, 2.0, 0.1)] and len(sc.polygons) == 1
+    assert sc.controller_params()["k1"] == 0.05
+    st = start_configuration(sc)
+    assert abs(st.pack.centre()[2] - 0.38) < 1e-9
+
+
+def test_too_high_tilted_start_is_lowered_or_refused():
+    sc = scenario.load("lab-balance")
+    st = start_configuration(sc)
+    assert st.height < sc.geometry["node_z_m"] and st.notes, "lab 10-degree start must be lowered"
+    sc.height_m = 0.44
+    with pytest.raises(PlacementError, match="start.height_m"):
+        start_configuration(sc)
