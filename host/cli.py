@@ -44,8 +44,12 @@ def do_sim(args):
     fig = plots.run_figure(run, out / ("%s.png" % sc.name))
     summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
                    seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
+    summary["jacobian_condition"] = record.jacobian_conditions(run)
     _write_json(args.json or out / ("%s.json" % sc.name), summary)
     print(record.summary_text(run))
+    j = summary["jacobian_condition"]
+    print("  cond(J1) start %.1f, end %.1f, max %.1f; cond(J2) max %.2f (Eq. 1-2)"
+          % (j["J1"]["start"], j["J1"]["end"], j["J1"]["max"], j["J2"]["max"]))
     print("wrote %s, %s, %s" % (traj, fig, args.json or out / ("%s.json" % sc.name)))
     return 0 if summary["success"] else 2
 

@@ -44,3 +44,23 @@ def summary_text(run):
     for n in run.start.notes:
         lines.append("  note: " + n)
     return "\n".join(lines)
+
+
+def jacobian_conditions(run, every=25):
+    """Condition numbers of the classical Jacobians J1, J2 (Eq. 1-2) along a recorded run,
+    sampled every `every` ticks: {"J1": {"start", "end", "max"}, "J2": {...}}."""
+    from sim_harness import cspace
+    g = run.scenario.geometry
+    tr = run.trace
+    picks = list(range(0, len(tr.t), every))
+    if picks[-1] != len(tr.t) - 1:
+        picks.append(len(tr.t) - 1)
+    conds = []
+    for k in picks:
+        a = tr.agents[k]
+        n = tr.nodes[k]
+        c = cspace.pack([(a[2 * i], a[2 * i + 1]) for i in range(6)],
+                        [(n[3 * j], n[3 * j + 1], n[3 * j + 2]) for j in range(3)])
+        conds.append(cspace.condition_numbers(c, g))
+    return {key: {"start": conds[0][key], "end": conds[-1][key], "max": max(x[key] for x in conds)}
+            for key in ("J1", "J2")}

@@ -19,6 +19,8 @@ def test_sim_writes_figure_trajectory_summary(tmp_path, capsys):
     assert "SUCCESS" in out
     s = json.loads((tmp_path / "balance.json").read_text())
     assert s["success"] and s["first_below_2deg_s"] < 15
+    assert 1.0 <= s["jacobian_condition"]["J1"]["start"] < 100.0  # a well-conditioned start
+    assert "cond(J1)" in out
     assert (tmp_path / "balance.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "balance.csv").read_text().startswith("t_s,tilt_deg,agent0_x_m")
 
