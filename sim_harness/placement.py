@@ -6,7 +6,7 @@ import math
 import random
 
 from shared_algo.params import N_AGENTS
-from sim_harness.kinematics import Pack
+from sim_harness.kinematics import Pack, all_branches
 
 MIN_REACH_FRACTION = 0.25  # a start keeps every rod's horizontal reach above this * rod length
 CLEARANCE_MARGIN = 0.02    # agents start at least this far apart, footprint to footprint [m]
@@ -90,11 +90,43 @@ class Start:
         self.tilt_dir, self.yaw, self.spreads, self.height, self.notes = tilt_dir, yaw, spreads, height, notes
 
 
+def start_from_agents(sc, rng):
+    """A start from explicit agent positions: of the load's upright assemblies for them, the one
+    closest to level."""
+    g = sc.geometry
+    ax = [p[0] for p in sc.agents]
+    ay = [p[1] for p in sc.agents]
+    best = None
+    for phi in all_branches(g, ax, ay):
+        pack = Pack(g)
+        pack.ax[:] = ax
+        pack.ay[:] = ay
+        pack.phi[:] = phi
+        pack._set_nodes(ax, ay, phi)
+        if best is None or pack.tilt_deg() < best.tilt_deg():
+            best = pack
+    if best is None:
+        raise PlacementError("start.agents: the load cannot be assembled on these agent positions")
+    nodes = [(best.nx[j], best.ny[j], best.nz[j]) for j in range(3)]
+    problem = check_start(g, ax, ay, nodes)
+    if problem is not None:
+        raise PlacementError("start.agents: %s" % problem)
+    headings = ([math.radians(h) for h in sc.heading_deg] if sc.heading_deg
+                else [rng.uniform(-math.pi, math.pi) for _ in range(N_AGENTS)])
+    best.set_from_nodes(ax, ay, nodes)
+    n = best.normal()
+    return Start(ax, ay, headings, nodes, best, math.atan2(n[1], n[0]), 0.0, [], best.centre()[2],
+                 ["load solved from the given agent positions: tilt %.2f deg" % best.tilt_deg()])
+
+
 def start_configuration(sc, rng=None):
     """The start of scenario `sc`. With sc.random_start, tilt direction, yaw and spreads are drawn
-    from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid."""
+    from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid; with
+    sc.agents, the load is solved from the given agent positions."""
     g = sc.geometry
     rng = rng if rng is not None else random.Random(sc.seed)
+    if sc.agents:
+        return start_from_agents(sc, rng)
     tilt = math.radians(sc.tilt_deg)
     notes = []
     height = sc.height_m if sc.height_m is not None else g["node_z_m"]

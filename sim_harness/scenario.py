@@ -31,6 +31,8 @@ class Scenario:
     random_start: bool = False        # draw tilt direction, yaw and spreads from the seed
     spread_jitter_deg: float = 15.0   # with random_start: +- jitter of each spread [deg]
     heading_deg: tuple = ()           # agents' compass headings [deg]; () random from the seed
+    agents: tuple = ()                # explicit agent start positions [(x, y)] x6 [m]; the load
+                                      # is then solved from them (the most level upright branch)
     # goal
     goal: tuple | None = None         # goal of the load centre [m]; None: stay where it starts
     goal_tol_m: float = 0.05
@@ -62,7 +64,7 @@ _SECTIONS = {
     "": {"name": str, "preset": str, "seed": int, "description": str},
     "start": {"centre": "xy", "height_m": float, "yaw_deg": float, "tilt_deg": float,
               "tilt_dir_deg": float, "spread_deg": "spread", "random": bool,
-              "spread_jitter_deg": float, "heading_deg": "six"},
+              "spread_jitter_deg": float, "heading_deg": "six", "agents": "agents"},
     "goal": {"xy": "xy", "tol_m": float},
     "sim": {"duration_s": float, "rate_hz": float, "sensor_range_m": float,
             "noise_height_m": float, "noise_position_m": float, "loss": float},
@@ -100,6 +102,10 @@ def _check(where, kind, v):
         if not (isinstance(v, list) and len(v) == 6 and all(_number(c) for c in v)):
             raise ScenarioError("%s: expected 6 numbers, got %r" % (where, v))
         return tuple(float(c) for c in v)
+    if kind == "agents":
+        if not (isinstance(v, list) and len(v) == 6):
+            raise ScenarioError("%s: expected 6 [x, y] agent positions in metres" % where)
+        return tuple(_check("%s[%d]" % (where, k), "xy", p) for k, p in enumerate(v))
     if kind == "spread":
         if _number(v):
             return (float(v),) * 6

@@ -96,3 +96,18 @@ def test_too_high_tilted_start_is_lowered_or_refused():
     sc.height_m = 0.44
     with pytest.raises(PlacementError, match="start.height_m"):
         start_configuration(sc)
+
+
+def test_explicit_agent_positions(tmp_path):
+    sc = scenario.load("balance")
+    st = start_configuration(sc)
+    pts = ", ".join("[%.6f, %.6f]" % (x + 0.01 * (i % 2), y) for i, (x, y) in enumerate(zip(st.ax, st.ay)))
+    sc2 = scenario.load(write(tmp_path, "preset = 'paper-sim'\n[start]\nagents = [%s]\n" % pts))
+    st2 = start_configuration(sc2)
+    assert max(abs(r) for r in st2.pack.residuals()) < 1e-9
+    assert abs(st2.pack.tilt_deg() - 10.0) < 3.0  # near the pose the agents came from
+    far = ", ".join("[%d.0, 0.0]" % (3 * i) for i in range(6))
+    with pytest.raises(PlacementError, match="start.agents"):
+        start_configuration(scenario.load(write(tmp_path, "[start]\nagents = [%s]\n" % far)))
+    with pytest.raises(scenario.ScenarioError, match="start.agents"):
+        scenario.load(write(tmp_path, "[start]\nagents = [[0.0, 0.0]]\n"))
