@@ -7,7 +7,9 @@ rho_j = sqrt(L^2 - d_j^2 / 4), in the vertical plane normal to the agents' basel
     P_j(phi_j) = m_j + rho_j (cos(phi_j) u_j + sin(phi_j) z)
 
 so the 6 rod constraints hold by construction and the load has 3 unknowns phi, tied by the
-3 edge constraints |P_j - P_k| = s. A step (Eq. 4-5) moves the agents as prescribed; the
+3 edge constraints |P_j - P_k| = s. For the same agents there are usually 2 to 4 upright
+assemblies on the lab rig; with paper-sim's joints on the floor usually just 1 (the others put
+a node below its joints). A step (Eq. 4-5) moves the agents as prescribed; the
 predictor is the linearised constraint solve (the projection of the desired motion onto the
 null space of the constraint gradients within the subspace where agents follow their command,
 the paper's K_G ∩ A), and the corrector is Newton on the 3 edge residuals until they vanish.
@@ -17,7 +19,10 @@ a large node motion. A step is accepted only if Newton converges, every node sta
 joints, the triangle keeps its orientation (normal up) and no node angle moves more than
 MAX_DPHI; otherwise the agents' motion is split into halves, and at the deepest split the agents
 advance only as far as the load can follow (the move is blocked there, and counted). A fresh
-solve can land on another assembly branch (2 to 4 solutions are usual); a step never does.
+solve can land on another assembly branch; a step never does: near a singular posture (kappa,
+the normalised determinant of the 3x3 edge Jacobian, small) a substep may move no agent more
+than KAPPA_STEP * kappa, so the solve always starts inside the right basin. Where two
+assemblies cross exactly (a double root), the pack stops there, blocked, rather than guess.
 
 Pure Python floats: this is the simulator's hot path.
 """
@@ -27,7 +32,10 @@ import math
 MAX_DPHI = 0.2  # largest node-angle change accepted in one (sub)step [rad]
 RESIDUAL_TOL = 1e-11  # corrector stops when every edge residual is below this [m]
 MAX_NEWTON = 12
-MAX_SPLIT = 5  # a step is split into at most 2**MAX_SPLIT parts before it is blocked
+MAX_SPLIT = 5  # a failing step is split into at most 2**MAX_SPLIT parts before it is blocked
+MAX_SPLIT_SINGULAR = 12  # ... and into at most 2**12 near a singular posture
+KAPPA_STEP = 0.02  # near a singular posture a substep moves no agent more than this * kappa [m]
+KAPPA_NEAR = 0.05  # kappa below this counts as near singular
 
 
 class Pack:
@@ -51,6 +59,7 @@ class Pack:
         self.blocked_steps = 0
         self.split_steps = 0
         self.last_iterations = 0
+        self.last_kappa = 1.0  # conditioning of the last accepted solve, 0 (singular) .. 1
 
     # ---- construction -------------------------------------------------------------------
     def set_from_nodes(self, ax, ay, nodes):
@@ -97,7 +106,7 @@ class Pack:
             self.nz[j] = self.joint_z + rho * math.sin(phi[j])
 
     # ---- Eq. 4-5: predictor and corrector on the 3 edge constraints -------------------
-    def _solve(self, ax, ay, phi0, phi, max_dphi=MAX_DPHI):
+    def _solve(self, ax, ay, phi0, phi, max_dphi=MAX_DPHI, max_iter=MAX_NEWTON):
         """Newton on the edge residuals from phi (modified in place). Returns phi, or None if
         it does not converge, or lands more than max_dphi from phi0, below the joints or on
         the flipped (normal down) assembly."""
@@ -112,7 +121,7 @@ class Pack:
         s2 = self.edge * self.edge
         tol = RESIDUAL_TOL * 2.0 * self.edge  # |P|^2 - s^2 ~ 2 s (|P| - s)
         p0, p1, p2 = phi
-        for it in range(MAX_NEWTON):
+        for it in range(max_iter):
             c0, s0 = math.cos(p0), math.sin(p0)
             c1, s1 = math.cos(p1), math.sin(p1)
             c2, s2_ = math.cos(p2), math.sin(p2)
@@ -125,8 +134,25 @@ class Pack:
             f0 = d01x * d01x + d01y * d01y + d01z * d01z - s2
             f1 = d12x * d12x + d12y * d12y + d12z * d12z - s2
             f2 = d20x * d20x + d20y * d20y + d20z * d20z - s2
+            # tangents dP_j/dphi_j
+            t0x = -r0 * s0 * u0x; t0y = -r0 * s0 * u0y; t0z = r0 * c0
+            t1x = -r1 * s1 * u1x; t1y = -r1 * s1 * u1y; t1z = r1 * c1
+            t2x = -r2 * s2_ * u2x; t2y = -r2 * s2_ * u2y; t2z = r2 * c2
+            # Jacobian of (f0, f1, f2) in (p0, p1, p2), halved:
+            # [[a00 a01 0] [0 a11 a12] [a20 0 a22]] dp = -f/2, solved by Cramer's rule
+            a00 = d01x * t0x + d01y * t0y + d01z * t0z
+            a01 = -(d01x * t1x + d01y * t1y + d01z * t1z)
+            a11 = d12x * t1x + d12y * t1y + d12z * t1z
+            a12 = -(d12x * t2x + d12y * t2y + d12z * t2z)
+            a22 = d20x * t2x + d20y * t2y + d20z * t2z
+            a20 = -(d20x * t0x + d20y * t0y + d20z * t0z)
+            det = a00 * a11 * a22 + a01 * a12 * a20
+            # kappa: |det| against its two terms' sizes; 0 at a singular posture, ~1 far from one
+            scale = abs(a00 * a11 * a22) + abs(a01 * a12 * a20)
+            kappa = abs(det) / scale if scale > 0.0 else 0.0
             if abs(f0) < tol and abs(f1) < tol and abs(f2) < tol:
                 self.last_iterations = it
+                self.last_kappa = kappa
                 if (abs(p0 - phi0[0]) > max_dphi or abs(p1 - phi0[1]) > max_dphi
                         or abs(p2 - phi0[2]) > max_dphi):
                     return None  # jumped: another branch or a near-singular swing
@@ -137,19 +163,6 @@ class Pack:
                     return None
                 phi[0] = p0; phi[1] = p1; phi[2] = p2
                 return phi
-            # tangents dP_j/dphi_j
-            t0x = -r0 * s0 * u0x; t0y = -r0 * s0 * u0y; t0z = r0 * c0
-            t1x = -r1 * s1 * u1x; t1y = -r1 * s1 * u1y; t1z = r1 * c1
-            t2x = -r2 * s2_ * u2x; t2y = -r2 * s2_ * u2y; t2z = r2 * c2
-            # Jacobian of (f0, f1, f2) in (p0, p1, p2), halved
-            a00 = d01x * t0x + d01y * t0y + d01z * t0z
-            a01 = -(d01x * t1x + d01y * t1y + d01z * t1z)
-            a11 = d12x * t1x + d12y * t1y + d12z * t1z
-            a12 = -(d12x * t2x + d12y * t2y + d12z * t2z)
-            a22 = d20x * t2x + d20y * t2y + d20z * t2z
-            a20 = -(d20x * t0x + d20y * t0y + d20z * t0z)
-            # [[a00 a01 0] [0 a11 a12] [a20 0 a22]] dp = -f/2  (Cramer's rule)
-            det = a00 * a11 * a22 + a01 * a12 * a20
             if abs(det) < 1e-14:
                 return None  # singular posture: the load may move with the agents fixed
             g0 = -0.5 * f0; g1 = -0.5 * f1; g2 = -0.5 * f2
@@ -185,15 +198,29 @@ class Pack:
         return lo
 
     def _try(self, ox, oy, ax, ay, depth):
-        # try to reach (ax, ay) from (ox, oy) in 2**(MAX_SPLIT-depth)... halves on failure
+        # Reach (ax, ay) from (ox, oy); on failure, or where the posture is near singular and
+        # the move long for it (longer than KAPPA_STEP * kappa), go in two halves.
         phi = self.phi[:]
-        if self._solve(ax, ay, self.phi, phi) is not None:
+        kappa_old = self.last_kappa
+        ok = self._solve(ax, ay, self.phi, phi) is not None
+        if ok and depth < MAX_SPLIT_SINGULAR:
+            move = 0.0
+            for o, n in zip(ox, ax):
+                move = max(move, abs(n - o))
+            for o, n in zip(oy, ay):
+                move = max(move, abs(n - o))
+            if move > KAPPA_STEP * min(kappa_old, self.last_kappa):
+                ok = False
+                self.last_kappa = kappa_old
+        elif not ok:
+            self.last_kappa = kappa_old
+        if ok:
             self.phi[:] = phi
             self.ax[:] = ax
             self.ay[:] = ay
             self._set_nodes(ax, ay, phi)
             return True
-        if depth >= MAX_SPLIT:
+        if depth >= MAX_SPLIT_SINGULAR or (depth >= MAX_SPLIT and self.last_kappa >= KAPPA_NEAR):
             return False
         self.split_steps += 1
         mx = [0.5 * (o + n) for o, n in zip(ox, ax)]
@@ -266,7 +293,8 @@ def all_branches(geometry, ax, ay, grid=7):
         for b in range(grid):
             for c in range(grid):
                 phi = [math.pi * (k + 0.5) / grid for k in (a, b, c)]
-                if pack._solve(ax, ay, phi[:], phi, max_dphi=1e9) is None:
+                # many iterations: at a double root (singular posture) Newton is only linear
+                if pack._solve(ax, ay, phi[:], phi, max_dphi=1e9, max_iter=200) is None:
                     continue
                 if all(max(abs(p - q) for p, q in zip(phi, f)) > 1e-6 for f in found):
                     found.append(phi)

@@ -1,0 +1,300 @@
+# The robot app: packets in, wheel speeds out. Same file on the ESP32 and the unix port; all
+# hardware is behind `hal` (hal_esp32.Hal or hal_unix.Hal, see either for the interface).
+#
+# One loop iteration: wait for a datagram (at most until the next telemetry or timeout is due),
+# drain the socket (every datagram is decoded, so the replay window and the counters see them
+# all; commands are carried out and acknowledged at once; the newest valid measurement or
+# velocity is kept), then turn that setpoint into wheel speeds:
+#   onboard:  measurement -> shared_algo controller -> world (vx, vy)
+#   offboard: velocity packet -> world (vx, vy), wz
+#   -> body frame with the compass heading (hal.compass(), else the packet's heading field)
+#   -> 3-omniwheel inverse kinematics and wheel limit (shared_algo.omni) -> hal.motors()
+# Safety: only the running state moves; no valid setpoint for timeout_ms -> motors stop;
+# estop latches until clear_estop; a bad config means the fault state for good.
+# Lockstep clock (hal.lockstep, unix port): one datagram per iteration, the packet's time t is
+# the clock, and every measurement/velocity is answered at once with telemetry.
+
+import gc
+import time
+
+from shared_algo import wire
+from shared_algo.controller import CONTROLLERS, make_controller
+from shared_algo.omni import Omni
+from shared_algo.params import controller_params
+from shared_algo.sensing import Measurement
+
+try:
+    from micropython import const
+except ImportError:
+    def const(x):
+        return x
+
+FW = (0, 1, 0)  # firmware version in telemetry
+IDLE, ARMED, RUNNING, STOPPED, ESTOP, FAULT = range(6)  # wire.STATE_NAMES
+OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
+_DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
+_POLL_MS = const(50)  # longest wait per iteration in real time (the watchdog is fed as often)
+_WDT_MS = const(2000)  # hardware watchdog timeout once armed
+# Controller ids on the wire (set_controller): index into the sorted registry names.
+CONTROLLER_IDS = tuple(sorted(CONTROLLERS))
+# set_gains: the least each gain may be (v_max, node_z must be > 0, the others >= 0)
+_GAIN_MIN = {"k1": 0.0, "k2": 0.0, "k3": 0.0, "v_max": 1e-6, "node_z": 1e-6, "z_tol": 0.0}
+
+_ticks_us = time.ticks_us
+_ticks_diff = time.ticks_diff
+_ticks_add = time.ticks_add
+
+
+class Robot:
+    """One robot. cfg, errors: from fwconfig.load(); any error -> the fault state."""
+
+    def __init__(self, hal, cfg, errors):
+        self.hal = hal
+        self.cfg = cfg
+        self.errors = errors
+        self.id = cfg.get("id")
+        self.name = "pack-%s" % ("?" if self.id is None else self.id)
+        self.state = FAULT if errors else IDLE
+        self.mode = 1 if cfg.get("mode") == "offboard" else 0
+        self.lockstep = cfg.get("clock") == "lockstep"
+        self.timeout = cfg.get("timeout_ms") or 250
+        self.tel_ms = int(1000 / (cfg.get("telemetry_hz") or 10.0))
+        self.wheels = [0.0, 0.0, 0.0]
+        self.m = Measurement()  # the newest accepted measurement
+        self._spare = Measurement()  # decoded into, then swapped with self.m if valid
+        self.vel = (0.0, 0.0, 0.0, 0.0)  # newest velocity: vx, vy [m/s world], wz, heading
+        self.fresh = 0  # wire type of a setpoint not yet acted on (0: none)
+        self.last_rx = 0  # ticks_ms of the newest valid setpoint
+        self.moving = False  # wheels commanded nonzero since the last setpoint
+        self.peer = None  # address of the newest valid packet: telemetry goes there
+        self.peer_id = wire.HOST
+        self.last_ack = 0
+        self.loop_us = 0
+        self.told = 0  # set_goal explained once
+        self.rx = self.tx = None
+        self.ctrl = self.omni = None
+        if self.id is not None and cfg.get("key") is not None:
+            self.rx = wire.Receiver(cfg["key"], self.id)
+            self.tx = wire.Sender(cfg["key"], self.id, hal.seq0())
+        if not errors:
+            self.params = controller_params(cfg["preset"])
+            self.ctrl = make_controller(cfg["controller"], self.id, self.params)
+            self.omni = Omni(cfg["wheel_radius_m"], cfg["base_radius_m"],
+                             cfg["max_wheel_speed_rad_s"], cfg["wheel_offset_rad"])
+
+    # -- console -------------------------------------------------------------------------------
+    def say(self, msg):
+        print("%s: %s" % (self.name, msg))
+
+    def banner(self):
+        for e in self.errors:
+            print(e)
+        c = self.cfg
+        where = "udp %s:%s" % (c.get("bind") or "*", c.get("port"))
+        if self.state == FAULT:
+            self.say("fault: bad config, motors off, refusing to move (%s%s)" % (
+                where, "" if self.rx else "; cannot answer: no valid id/key"))
+        else:
+            self.say("%s; %s %s/%s; %s; clock %s" % (
+                wire.STATE_NAMES[self.state], c["mode"], c["controller"], c["preset"], where,
+                c["clock"]))
+
+    # -- motors --------------------------------------------------------------------------------
+    def halt(self):
+        w = self.wheels
+        w[0] = w[1] = w[2] = 0.0
+        self.hal.stop()
+        self.moving = False
+
+    def act(self, kind):
+        """Wheel speeds from the newest setpoint of wire type `kind`."""
+        if self.state != RUNNING:
+            return
+        h = self.hal.compass()
+        w = self.wheels
+        if kind == wire.MEASUREMENT:
+            m = self.m
+            vx, vy = self.ctrl.step(m)
+            self.omni.drive(vx, vy, 0.0, m.heading if h is None else h, w)
+        else:
+            v = self.vel
+            self.omni.drive(v[0], v[1], v[2], v[3] if h is None else h, w)
+        self.hal.motors(w)
+        self.moving = w[0] != 0.0 or w[1] != 0.0 or w[2] != 0.0
+
+    # -- packets -------------------------------------------------------------------------------
+    def handle(self, data, addr):
+        """Decode one datagram and take it in; returns its wire type, 0 if it was dropped."""
+        kind, x = self.rx.decode(data, self._spare)
+        if kind is None:
+            return 0  # counted by the receiver (rejected in telemetry)
+        self.peer = addr
+        self.peer_id = self.rx.sender
+        if kind == wire.MEASUREMENT:
+            self.hal.advance(x.t)
+            if self.mode != 0:
+                return kind  # a setpoint of the other mode: answered (lockstep), not obeyed
+            self._spare = self.m
+            self.m = x
+        elif kind == wire.VELOCITY:
+            if self.mode != 1:
+                return kind
+            self.vel = x
+        elif kind == wire.COMMAND:
+            self.command(x[0], x[1], x[2], addr)
+            return kind
+        else:
+            return 0  # telemetry/ack from someone else: not ours to act on
+        self.fresh = kind
+        self.last_rx = self.hal.ticks_ms()
+        return kind
+
+    def command(self, cmd_id, op, arg, addr):
+        r = self._do(op, arg)
+        self.last_ack = cmd_id
+        self.hal.send(self.tx.ack(self.peer_id, cmd_id, r), addr)
+
+    def _do(self, op, arg):
+        s = self.state
+        if op == wire.PING:
+            return OK
+        if op == wire.ESTOP:
+            self.halt()
+            if s != FAULT:
+                self.state = ESTOP
+                self.say("estop (latched until clear_estop)")
+            return OK
+        if s == FAULT:
+            if op == wire.STOP:
+                return OK
+            self.say("fault: refusing %s: %s" % (wire.OP_NAMES[op], "; ".join(self.errors)))
+            return REFUSED
+        if op == wire.STOP:
+            if s in (ARMED, RUNNING):
+                self.halt()
+                self.state = STOPPED
+            return OK
+        if op == wire.CLEAR_ESTOP:
+            if s == ESTOP:
+                self.state = IDLE
+                self.say("estop cleared: idle")
+            return OK
+        if s == ESTOP:
+            return REFUSED if op in (wire.ARM, wire.START) else self._tune(op, arg)
+        if op == wire.ARM:
+            if s in (IDLE, STOPPED):
+                self.hal.wdt_start(_WDT_MS)
+                self.state = ARMED
+            return OK
+        if op == wire.START:
+            if s == IDLE:
+                return REFUSED  # arm first
+            if s != RUNNING:
+                self.ctrl.reset()
+                self.fresh = 0  # move only on a setpoint that comes after start
+                self.state = RUNNING
+            return OK
+        return self._tune(op, arg)
+
+    def _tune(self, op, arg):
+        if op == wire.SET_GAINS:
+            for g in arg:
+                if arg[g] < _GAIN_MIN[g]:
+                    return INVALID
+            for g in arg:
+                self.params[g] = arg[g]
+            self.ctrl.set_params(self.params)
+            return OK
+        if op == wire.SET_CONTROLLER:
+            if arg >= len(CONTROLLER_IDS):
+                return INVALID
+            if self.state == RUNNING:
+                return REFUSED  # stop first: a new controller starts from scratch
+            self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+            return OK
+        if op == wire.SET_GOAL:
+            # The robot cannot place a world-frame goal: it knows no absolute position, only
+            # what its measurement gives (goal minus load centre), which the relay computes.
+            if not self.told:
+                self.say("set_goal refused: the relay owns the goal (measurements carry it)")
+                self.told = 1
+            return REFUSED
+        return INVALID
+
+    def telemetry(self):
+        if self.peer is None:
+            return
+        rx = self.rx
+        self.hal.send(self.tx.telemetry(
+            self.peer_id, self.state, self.mode, self.wheels,
+            self.ctrl.delta if self.ctrl is not None else 0, rx.rx_ok, rx.rx_bad,
+            rx.missed if rx.missed > 0 else 0, self.last_ack, FW, gc.mem_free(),
+            self.loop_us), self.peer)
+
+    # -- the loop ------------------------------------------------------------------------------
+    def run(self):
+        """Run until KeyboardInterrupt (main.py stops the motors then)."""
+        self.halt()
+        self.banner()
+        hal = self.hal
+        if self.rx is None:
+            while True:  # nothing can be authenticated (no valid id or key): sit still
+                hal.recv(_POLL_MS)
+                hal.feed()
+        if self.lockstep:
+            self._run_lockstep()
+        now = hal.ticks_ms()
+        next_tel = _ticks_add(now, self.tel_ms)
+        while True:
+            wait = _ticks_diff(next_tel, now)
+            if self.moving:
+                left = _ticks_diff(_ticks_add(self.last_rx, self.timeout), now)
+                if left < wait:
+                    wait = left
+            if wait > _POLL_MS:
+                wait = _POLL_MS
+            pkt = hal.recv(wait if wait > 0 else 0)
+            t0 = _ticks_us()
+            n = 0
+            while pkt is not None:
+                self.handle(pkt[0], pkt[1])
+                n += 1
+                if n >= _DRAIN:
+                    break
+                pkt = hal.recv(0)
+            now = hal.ticks_ms()
+            if self.fresh:
+                self.act(self.fresh)
+                self.fresh = 0
+            elif self.moving and _ticks_diff(now, self.last_rx) >= self.timeout:
+                self.halt()  # no valid setpoint for timeout_ms
+            if n:
+                self.loop_us = _ticks_diff(_ticks_us(), t0)
+            if _ticks_diff(now, next_tel) >= 0:
+                self.telemetry()
+                next_tel = _ticks_add(next_tel, self.tel_ms)
+                if _ticks_diff(next_tel, now) <= 0:  # fell behind: no burst to catch up
+                    next_tel = _ticks_add(now, self.tel_ms)
+            hal.feed()
+
+    def _run_lockstep(self):
+        # One datagram per iteration; the simulator waits for the telemetry of each setpoint.
+        # The timeout here is a real-time guard: no datagram for timeout_ms -> motors stop (the
+        # simulator has paused or gone; the next setpoint is acted on as usual).
+        hal = self.hal
+        while True:
+            pkt = hal.recv(self.timeout)
+            if pkt is None:
+                if self.moving:
+                    self.halt()
+                hal.feed()
+                continue
+            t0 = _ticks_us()
+            kind = self.handle(pkt[0], pkt[1])
+            if kind == wire.MEASUREMENT or kind == wire.VELOCITY:
+                if self.fresh:
+                    self.act(kind)
+                    self.fresh = 0
+                self.loop_us = _ticks_diff(_ticks_us(), t0)
+                self.telemetry()  # every setpoint is answered: the simulator waits for it
+            hal.feed()

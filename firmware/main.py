@@ -1,0 +1,51 @@
+# Robot entry point: the same file on the ESP32 (run after boot.py) and on the unix port
+#   micropython -X heapsize=100K firmware/main.py [config.json]
+# Picks the HAL by sys.platform, loads config.json, runs the app. Ctrl-C (KeyboardInterrupt,
+# SIGINT on the host) stops the motors and returns to the REPL, so mpremote can always get in.
+# Safe mode (ESP32): a file `nomain` on the board, or the BOOT button (GPIO0) held as main.py
+# starts, skips the app (see hal_esp32.safe_mode).
+
+import gc
+import sys
+
+if sys.platform == "esp32":
+    import hal_esp32 as _hal_mod
+else:
+    import hal_unix as _hal_mod
+    _root = sys.path[0].rsplit("/", 1)[0] if "/" in sys.path[0] else ".."
+    if _root not in sys.path:
+        sys.path.append(_root)  # the repo root, where shared_algo lives
+
+
+def main(argv=None):
+    if sys.platform == "esp32":
+        hal = _hal_mod.Hal()
+    else:
+        hal = _hal_mod.Hal(sys.argv if argv is None else argv)
+    why = hal.safe_mode()
+    if why:
+        print("pack: safe mode (%s): app not started" % why)
+        return
+    try:
+        import fwconfig
+        cfg, errors = fwconfig.load(hal.config_path(), hal)
+        del sys.modules["fwconfig"]  # needed once: give its code's heap back to the loop
+        del fwconfig
+        gc.collect()
+        errors += hal.setup(cfg)
+        import app
+        robot = app.Robot(hal, cfg, errors)
+        robot.run()
+    except KeyboardInterrupt:
+        hal.stop()
+        print("pack: KeyboardInterrupt: motors stopped")
+        hal.release()
+    except Exception:
+        hal.stop()
+        print("pack: crashed, motors stopped")
+        raise
+    finally:
+        hal.stop()
+
+
+main()

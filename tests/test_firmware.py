@@ -1,0 +1,420 @@
+"""The robot firmware (firmware/) on the real MicroPython unix port, driven over real UDP on
+127.0.0.1 by CPython. Expected wheel speeds are computed here with the same shared_algo code.
+Every wait is bounded; every robot process is killed by its pid when its test ends."""
+import importlib.util
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import tempfile
+import time
+
+import pytest
+
+from shared_algo import wire
+from shared_algo.controller import make_controller
+from shared_algo.omni import Omni
+from shared_algo.params import controller_params
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("firmware_soak", ROOT / "firmware" / "soak.py")
+soak = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(soak)
+Firmware = soak.FirmwareProcess
+example_measurement = soak.example_measurement
+
+GEOM = {"wheel_radius_m": 0.03, "base_radius_m": 0.1, "max_wheel_speed_rad_s": 10.0,
+        "wheel_offset_rad": 0.3}
+LOCKSTEP = dict(GEOM, id=3, clock="lockstep", preset="lab", controller="toggle")
+
+
+def omni():
+    return Omni(GEOM["wheel_radius_m"], GEOM["base_radius_m"], GEOM["max_wheel_speed_rad_s"],
+                GEOM["wheel_offset_rad"])
+
+
+def f32(x):
+    import struct
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def close(wheels, expected):
+    return all(math.isclose(a, f32(b), rel_tol=1e-5, abs_tol=1e-6)
+               for a, b in zip(wheels, expected))
+
+
+def running(fw):
+    assert fw.command(wire.ARM) == "ok"
+    assert fw.command(wire.START) == "ok"
+
+
+def decoded(pkt):
+    """What the robot sees of a packet we sent (f32 fields), decoded under CPython."""
+    k, x = wire.Receiver(soak.KEY, None).decode(bytes(pkt))
+    assert k is not None, x
+    return x
+
+
+def wait_telemetry(fw, pred, timeout_s=2.0):
+    """Real-time mode: the first telemetry satisfying pred within timeout_s (else None)."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        tel = fw.expect(wire.TELEMETRY, t_end - time.monotonic())
+        if tel is not None and pred(tel):
+            return tel
+    return None
+
+
+def test_answers_ping():
+    with Firmware(LOCKSTEP) as fw:
+        assert fw.command(wire.PING) == "ok"
+        assert "pack-3: idle; onboard toggle/lab" in fw.console()
+
+
+def test_onboard_measurement_gives_the_shared_algo_wheel_speeds():
+    p = controller_params("lab")
+    ctrl = make_controller("toggle", 3, p)
+    om = omni()
+    out = [0.0, 0.0, 0.0]
+    with Firmware(LOCKSTEP) as fw:
+        running(fw)
+        # below the desired height, then a rising and a falling node (the toggle must follow)
+        for i, z in enumerate((0.40, 0.41, 0.405, 0.40, 0.39)):
+            m = example_measurement(node_z=z, t=0.02 * i)
+            m.heading = 0.3 + 0.5 * i
+            pkt = fw.tx.measurement(fw.rid, m)
+            seen = decoded(pkt)
+            fw.send(pkt)
+            tel = fw.expect(wire.TELEMETRY)
+            assert tel is not None, fw.console()
+            vx, vy = ctrl.step(seen)
+            om.drive(vx, vy, 0.0, seen.heading, out)
+            assert any(abs(w) > 0.1 for w in tel["wheels"]), tel
+            assert close(tel["wheels"], out), (i, tel["wheels"], out)
+            assert tel["toggle"] == ctrl.delta
+            assert tel["state"] == wire.STATE_NAMES.index("running") and tel["mode"] == 0
+
+
+def test_offboard_velocity_gives_the_expected_wheel_speeds():
+    om = omni()
+    out = [0.0, 0.0, 0.0]
+    with Firmware(dict(LOCKSTEP, mode="offboard")) as fw:
+        running(fw)
+        for v in ((0.05, -0.02, 0.3, 1.0), (0.0, 0.1, 0.0, -2.0), (2.0, 1.0, 0.0, 0.5)):
+            tel = fw.velocity(*v)
+            assert tel is not None and tel["mode"] == 1
+            om.drive(f32(v[0]), f32(v[1]), f32(v[2]), f32(v[3]), out)
+            assert close(tel["wheels"], out), (v, tel["wheels"], out)
+        # the last one is far too fast: limited to the configured max wheel speed
+        assert max(abs(w) for w in tel["wheels"]) == pytest.approx(10.0, rel=1e-6)
+        # offboard does not obey measurements; lockstep still answers them (mode in telemetry)
+        tel2 = fw.measurement(example_measurement())
+        assert tel2["mode"] == 1 and tel2["wheels"] == tel["wheels"]
+
+
+def test_no_packet_for_longer_than_timeout_stops_the_wheels():
+    cfg = dict(GEOM, id=1, mode="offboard", timeout_ms=150, telemetry_hz=50)
+    with Firmware(cfg) as fw:
+        running(fw)
+        fw.send(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
+        t_sent = time.monotonic()
+        moving = wait_telemetry(fw, lambda t: any(t["wheels"]))
+        assert moving is not None, fw.console()
+        stopped = wait_telemetry(fw, lambda t: not any(t["wheels"]))
+        dt = time.monotonic() - t_sent
+        assert stopped is not None, fw.console()
+        assert 0.15 <= dt < 1.0, dt
+        assert stopped["state"] == wire.STATE_NAMES.index("running")  # a new setpoint moves it
+        fw.send(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
+        assert wait_telemetry(fw, lambda t: any(t["wheels"])) is not None
+
+
+def test_estop_latches_until_clear_estop():
+    with Firmware(LOCKSTEP) as fw:
+        running(fw)
+        assert any(fw.measurement(example_measurement(t=0.0))["wheels"])
+        assert fw.command(wire.ESTOP) == "ok"
+        for i in range(3):
+            tel = fw.measurement(example_measurement(t=0.02 * (i + 1)))
+            assert tel["state"] == wire.STATE_NAMES.index("estop") and not any(tel["wheels"])
+        assert fw.command(wire.START) == "refused"
+        assert fw.command(wire.ARM) == "refused"
+        assert fw.command(wire.STOP) == "ok"
+        assert not any(fw.measurement(example_measurement(t=0.1))["wheels"])
+        assert fw.command(wire.CLEAR_ESTOP) == "ok"
+        tel = fw.measurement(example_measurement(t=0.12))
+        assert tel["state"] == wire.STATE_NAMES.index("idle") and not any(tel["wheels"])
+        running(fw)
+        assert any(fw.measurement(example_measurement(t=0.14))["wheels"])
+        assert "estop (latched until clear_estop)" in fw.console()
+
+
+def test_forged_and_replayed_packets_are_rejected_counted_and_do_not_move_it():
+    cfg = dict(GEOM, id=4, mode="offboard", timeout_ms=5000, telemetry_hz=50)
+    forger = wire.Sender(bytes(range(2, 34)), wire.HOST)
+    with Firmware(cfg) as fw:
+        running(fw)
+        go = bytes(fw.tx.velocity(fw.rid, 0.08, 0.0, 0.0, 0.0))
+        fw.send(go)
+        assert wait_telemetry(fw, lambda t: any(t["wheels"])) is not None
+        fw.send(fw.tx.velocity(fw.rid, 0.0, 0.0, 0.0, 0.0))
+        tel = wait_telemetry(fw, lambda t: not any(t["wheels"]))
+        base = tel["rejected"]
+        fw.send(forger.velocity(fw.rid, 0.08, 0.0, 0.0, 0.0))  # wrong key
+        fw.send(go)  # replayed
+        fw.send(forger.command(fw.rid, 99, wire.ESTOP))  # a forged command is not obeyed either
+        tel = wait_telemetry(fw, lambda t: t["rejected"] >= base + 3)
+        assert tel is not None, fw.console()
+        assert tel["rejected"] == base + 3
+        assert not any(tel["wheels"]) and tel["state"] == wire.STATE_NAMES.index("running")
+        for _ in range(5):  # and it stays still
+            tel = fw.expect(wire.TELEMETRY)
+            assert not any(tel["wheels"]), tel
+
+
+def test_forged_packets_get_no_answer_in_lockstep():
+    forger = wire.Sender(bytes(range(2, 34)), wire.HOST)
+    with Firmware(LOCKSTEP) as fw:
+        running(fw)
+        fw.send(forger.measurement(fw.rid, example_measurement()))
+        assert fw.expect(wire.TELEMETRY, 0.3) is None
+        tel = fw.measurement(example_measurement())
+        assert tel["rejected"] == 1 and tel["rx"] == 3  # arm, start, this measurement
+
+
+@pytest.mark.parametrize("field,value,message", [
+    ("wheel_radius_m", "x", "wheel_radius_m: must be a number > 0, got 'x'"),
+    ("timeout_ms", -5, "timeout_ms: must be an integer in 10..60000, got -5"),
+    ("mode", "fast", "mode: must be one of onboard, offboard, got 'fast'"),
+    ("preset", "moon", "preset: must be one of lab, paper-sim, got 'moon'"),
+    ("telemetry_hz", 0, "telemetry_hz: must be a number in (0, 100], got 0"),
+    ("wheel_radius", 0.03, "wheel_radius: unknown field"),
+])
+def test_bad_config_refuses_to_move_and_names_the_field(field, value, message):
+    cfg = dict(LOCKSTEP)
+    cfg[field] = value
+    with Firmware(cfg) as fw:
+        out = fw.wait_console("refusing to move", 5.0)
+        assert fw.config_path + ": " + message in out, out
+        assert fw.command(wire.PING) == "ok"  # still answers
+        assert fw.command(wire.ARM) == "refused"
+        assert fw.command(wire.START) == "refused"
+        tel = fw.measurement(example_measurement())
+        assert tel["state"] == wire.STATE_NAMES.index("fault") and not any(tel["wheels"])
+
+
+def test_bad_json_and_missing_id_are_reported():
+    with Firmware({"port": soak.free_port()}, raw_config='{"id": 2, port: 9}') as fw:
+        out = fw.wait_console("refusing to move", 5.0)
+        assert fw.config_path + ": not valid JSON" in out
+    with Firmware({"clock": "lockstep"}) as fw:
+        out = fw.wait_console("refusing to move", 5.0)
+        assert fw.config_path + ": id: missing (required)" in out
+        assert "cannot answer: no valid id/key" in out
+
+
+def test_bad_key_file_is_reported():
+    with Firmware(dict(LOCKSTEP, key_file="nothere.hex")) as fw:
+        out = fw.wait_console("refusing to move", 5.0)
+        assert ": key_file: cannot read " in out and "nothere.hex" in out
+
+
+def test_keyboard_interrupt_stops_the_motors():
+    with Firmware(LOCKSTEP) as fw:
+        running(fw)
+        assert any(fw.measurement(example_measurement())["wheels"])
+        os.kill(fw.proc.pid, signal.SIGINT)
+        assert fw.proc.wait(timeout=5) == 0
+        assert "pack: KeyboardInterrupt: motors stopped" in fw.console()
+
+
+def test_commands_gains_controller_goal_stop():
+    with Firmware(LOCKSTEP) as fw:
+        assert fw.command(wire.START) == "refused"  # arm first
+        running(fw)
+        assert fw.command(wire.SET_GAINS, {"k1": 0.2, "v_max": 0.03}) == "ok"
+        assert fw.command(wire.SET_GAINS, {"v_max": -1.0}) == "invalid"
+        p = controller_params("lab", k1=0.2, v_max=0.03)
+        ctrl = make_controller("toggle", 3, p)
+        out = [0.0, 0.0, 0.0]
+        pkt = fw.tx.measurement(fw.rid, example_measurement())
+        seen = decoded(pkt)
+        fw.send(pkt)
+        tel = fw.expect(wire.TELEMETRY)
+        vx, vy = ctrl.step(seen)
+        omni().drive(vx, vy, 0.0, seen.heading, out)
+        assert close(tel["wheels"], out), (tel["wheels"], out)
+        assert fw.command(wire.SET_CONTROLLER, 0) == "refused"  # not while running
+        assert fw.command(wire.SET_GOAL, (1.0, 2.0)) == "refused"
+        assert fw.command(wire.STOP) == "ok"
+        tel = fw.measurement(example_measurement(t=0.02))
+        assert tel["state"] == wire.STATE_NAMES.index("stopped") and not any(tel["wheels"])
+        assert fw.command(wire.SET_CONTROLLER, 200) == "invalid"
+        assert fw.command(wire.SET_CONTROLLER, 0) == "ok"
+        assert fw.command(wire.START) == "ok"
+        assert any(fw.measurement(example_measurement(t=0.04))["wheels"])
+
+
+def test_telemetry_rate_and_newest_setpoint_wins():
+    cfg = dict(GEOM, id=5, mode="offboard", telemetry_hz=20, timeout_ms=2000)
+    om = omni()
+    out = [0.0, 0.0, 0.0]
+    with Firmware(cfg) as fw:
+        running(fw)
+        for k in range(10):  # a burst: the last one is what the wheels follow
+            fw.send(fw.tx.velocity(fw.rid, 0.01 * k, 0.0, 0.0, 0.0))
+        om.drive(f32(0.09), 0.0, 0.0, 0.0, out)
+        assert wait_telemetry(fw, lambda t: close(t["wheels"], out)) is not None
+        fw.drain()
+        t0 = time.monotonic()
+        n = 0
+        while time.monotonic() - t0 < 1.0:
+            if fw.expect(wire.TELEMETRY, 0.2) is not None:
+                n += 1
+        assert 12 <= n <= 25, n
+
+
+def test_short_soak_free_heap_does_not_trend_down():
+    r = soak.soak(3000, heap="100K")
+    assert r["iterations"] == 3000 and r["rejected"] == 0
+    assert r["collections"] >= 10, r
+    # a leak of one 16-byte block per loop would be -16000 per 1000 iterations
+    assert r["slope_per_1000"] > -500.0, r
+    assert r["end"] > r["start"] - 2 * r["alloc_per_loop"] - 1024, r
+
+
+# -- the ESP32 HAL, run under MicroPython against stand-ins for machine and network -------------
+_STUBS = {
+    "machine.py": '''
+log = []
+PWRON_RESET, HARD_RESET, WDT_RESET, DEEPSLEEP_RESET, SOFT_RESET = 1, 2, 3, 4, 5
+boot_button = 1
+class Pin:
+    IN, OUT, PULL_UP = 1, 2, 3
+    def __init__(self, n, mode=None, pull=None):
+        self.n = n
+    def value(self):
+        return boot_button if self.n == 0 else 1
+class PWM:
+    all = {}
+    def __init__(self, pin, freq=0, duty_u16=0):
+        self.pin, self.freq, self.d = pin.n, freq, duty_u16
+        PWM.all[pin.n] = self
+    def duty_u16(self, d):
+        self.d = d
+class WDT:
+    def __init__(self, timeout=0):
+        log.append(("wdt", timeout))
+    def feed(self):
+        log.append("feed")
+class Timer:
+    PERIODIC = 1
+    def __init__(self, n):
+        pass
+    def init(self, period=0, mode=0, callback=None):
+        log.append(("timer", period))
+        callback(self)
+    def deinit(self):
+        log.append("deinit")
+rtc_memory = b""
+class RTC:
+    def memory(self, b=None):
+        global rtc_memory
+        if b is None:
+            return rtc_memory
+        rtc_memory = b
+cause = WDT_RESET
+def reset_cause():
+    return cause
+''',
+    "network.py": '''
+import machine
+STA_IF = 0
+def hostname(name):
+    machine.log.append(("hostname", name))
+class WLAN:
+    PM_NONE = 0
+    def __init__(self, i):
+        self.up = False
+    def active(self, on):
+        machine.log.append(("active", on))
+    def config(self, **kw):
+        machine.log.append(("config", kw))
+    def connect(self, ssid, pw):
+        machine.log.append(("connect", ssid, pw))
+        self.up = True
+    def isconnected(self):
+        return self.up
+    def ifconfig(self):
+        return ("10.0.0.7", "", "", "")
+    def status(self):
+        return 0
+''',
+}
+
+_ESP32_SCRIPT = '''
+import machine, hal_esp32, fwconfig
+h = hal_esp32.Hal()
+assert h.safe_mode() is None
+machine.boot_button = 0
+assert h.safe_mode() == "BOOT button held"
+assert h.check_pin(35) == "is input only" and h.check_pin(7) and h.check_pin(25) is None
+raw = {"id": 2, "wifi_ssid": "lab", "wifi_password": "pw", "port": %(port)d,
+       "motor_pins": [[25, 26], [27, 14], [35, 13]], "motor_invert": [False, True, False],
+       "max_wheel_speed_rad_s": 12.0}
+cfg, err = fwconfig.check(raw, "/config.json", h)
+assert err == ["/config.json: motor_pins: GPIO 35 is input only",
+               "/config.json: key_file: cannot read '/key.hex' ([Errno 2] ENOENT)"], err
+del raw["wifi_ssid"]
+raw["motor_pins"][2][0] = 12
+cfg, err = fwconfig.check(raw, "/config.json", h)
+assert "/config.json: wifi_ssid: missing (required)" in err, err
+raw["wifi_ssid"] = "lab"
+cfg, err = fwconfig.check(raw, "/config.json", h)
+assert len(err) == 1, err  # only the key file
+assert h.setup(cfg) == []
+log = machine.log
+names = [e[0] for e in log]
+assert names.index("hostname") < names.index("active") < names.index("connect"), log
+assert ("hostname", "pack-2") in log and ("config", {"pm": 0}) in log
+assert ("connect", "lab", "pw") in log
+P = machine.PWM.all
+assert sorted(P) == [12, 13, 14, 25, 26, 27] and P[25].freq == 20000
+h.motors([6.0, 3.0, -24.0])
+assert (P[25].d, P[26].d) == (32767, 0), (P[25].d, P[26].d)
+assert (P[27].d, P[14].d) == (0, 16383)  # wheel 1 inverted
+assert (P[12].d, P[13].d) == (0, 65535)  # clamped at full duty
+h.stop()
+assert all(p.d == 0 for p in P.values())
+h.feed()
+assert "feed" not in log  # no watchdog until armed
+assert not hal_esp32.after_reset() and machine.rtc_memory == b""  # a hard reset: none runs
+h.wdt_start(2000); h.wdt_start(2000); h.feed()
+assert log.count(("wdt", 2000)) == 1 and "feed" in log and machine.rtc_memory == b"wdt"
+h.release()  # Ctrl-C: a timer feeds it
+assert ("timer", 500) in log
+h.wdt_start(2000)  # armed again: the loop feeds it, the timer stops
+assert "deinit" in log
+del log[:]
+machine.cause = machine.SOFT_RESET  # soft reset of an armed robot: boot.py keeps it fed
+exec(open("%(boot)s").read())
+assert ("wdt", 2000) in log and ("timer", 500) in log, log
+machine.cause = machine.HARD_RESET
+assert not hal_esp32.after_reset() and machine.rtc_memory == b""
+assert h.recv(0) is None
+print("ESP32 HAL OK")
+'''
+
+
+def test_esp32_hal_under_micropython_with_stand_in_machine_and_network():
+    exe = soak.find_micropython()
+    with tempfile.TemporaryDirectory() as d:
+        for name, text in _STUBS.items():
+            with open(os.path.join(d, name), "w") as f:
+                f.write(text)
+        env = dict(os.environ, MICROPYPATH="%s:%s:%s" % (d, ROOT / "firmware", ROOT))
+        script = _ESP32_SCRIPT % {"port": soak.free_port(), "boot": ROOT / "firmware" / "boot.py"}
+        r = subprocess.run([exe, "-X", "heapsize=100K", "-c", script],
+                           cwd=d, env=env, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0 and "ESP32 HAL OK" in r.stdout, r.stdout + r.stderr

@@ -1,0 +1,354 @@
+"""CPython-only wire tests: the HMAC against the standard library, hypothesis fuzzing of the
+decoder (random bytes, signed random payloads, bit flips, truncations), the replay window
+against a reference model, and the source of the bad-packet corpus that tests/algo/test_wire.py
+replays on both interpreters. `python tests/test_wire_fuzz.py --write` puts the corpus and the
+example packets into docs/WIRE.md."""
+import binascii
+import hashlib
+import hmac
+import os
+import pathlib
+import shutil
+import struct
+import subprocess
+import sys
+
+from hypothesis import given, settings, strategies as st
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "algo")]  # also when run as a script
+import test_wire as tw  # noqa: E402  tests/algo/test_wire.py
+from shared_algo import wire  # noqa: E402
+KEY, R = tw.KEY, tw.R
+OTHER_KEY = bytes(range(2, 34))
+FUZZ = settings(max_examples=1000, deadline=None, derandomize=True)
+NAN, INF = float("nan"), float("inf")
+
+
+def forge(mtype, dest, seq, payload, key=KEY, sender=wire.HOST, version=1):
+    """A packet built by hand, not by Sender, signed with any key."""
+    msg = struct.pack("<BBBBBBIH", 0x52, 0x50, version, mtype, sender, dest, seq,
+                      len(payload)) + payload
+    return msg + hmac.new(key, msg, hashlib.sha256).digest()[:16]
+
+
+def flip(pkt, i, bit=0):
+    b = bytearray(pkt)
+    b[i] ^= 1 << bit
+    return bytes(b)
+
+
+def make_corpus():
+    """(name, reason, packet) for robot R, in the order one Receiver decodes them
+    (reason None: accepted). The last entries exercise the replay window."""
+    tx = wire.Sender(KEY, wire.HOST)
+
+    def vel(seq, dest=R):
+        return bytes(tx.velocity(dest, 0.1, 0.2, 0.3, 0.4, seq=seq))
+
+    good = vel(100)
+    pay = good[12:28]
+    head = struct.pack("<d8fB", 0, 0, 0, 0, 0, 0, 0, 0, 0, 9)
+
+    def cmd(payload):
+        return forge(wire.COMMAND, R, 101, payload)
+
+    return [
+        ("empty", "short", b""),
+        ("header only", "short", good[:12]),
+        ("27 bytes", "short", good[:27]),
+        ("truncated by one", "short", good[:-1]),
+        ("trailing byte", "long", good + b"\x00"),
+        ("length field one short", "long", good[:10] + b"\x0f\x00" + good[12:]),
+        ("bytes XP instead of RP", "magic", b"XP" + good[2:]),
+        ("version byte 2", "version", forge(wire.VELOCITY, R, 101, pay, version=2)),
+        ("version byte 0", "version", forge(wire.VELOCITY, R, 101, pay, version=0)),
+        ("message type 0", "type", forge(0, R, 101, b"")),
+        ("message type 6", "type", forge(6, R, 101, b"abc")),
+        ("message type 255", "type", forge(255, R, 101, b"abc")),
+        ("wrong robot id", "not_for_me", vel(101, R + 1)),
+        ("addressed to the host", "not_for_me", bytes(tx.ack(wire.HOST, 1, 0, seq=101))),
+        ("payload bit flip", "tag", flip(good, 13)),
+        ("seq bit flip", "tag", flip(good, 6)),
+        ("bit flip in the tag", "tag", flip(good, 43, 7)),
+        ("all-zero tag", "tag", good[:28] + bytes(16)),
+        ("signed with the zero key", "tag", forge(wire.VELOCITY, R, 101, pay, key=bytes(32))),
+        ("signed with another key", "tag", forge(wire.VELOCITY, R, 101, pay, key=OTHER_KEY)),
+        ("velocity of 15 bytes", "length", forge(wire.VELOCITY, R, 101, pay[:15])),
+        ("measurement shorter than n_obs says", "length",
+         forge(wire.MEASUREMENT, R, 101, head + bytes(64))),
+        ("arm with an argument", "length", cmd(b"\x01\x00\x01\x00")),
+        ("set_goal short", "length", cmd(b"\x01\x00\x07" + bytes(7))),
+        ("set_controller without its id", "length", cmd(b"\x01\x00\x09")),
+        ("set_gains count 2, one pair", "length", cmd(b"\x01\x00\x08\x02" + bytes(5))),
+        ("telemetry of 39 bytes", "length", forge(wire.TELEMETRY, R, 101, bytes(39))),
+        ("ack of 2 bytes", "length", forge(wire.ACK, R, 101, b"\x01\x00")),
+        ("n_obs 9", "value", forge(wire.MEASUREMENT, R, 101, head + bytes(72))),
+        ("velocity nan", "value", forge(wire.VELOCITY, R, 101, struct.pack("<4f", NAN, 0, 0, 0))),
+        ("velocity -inf", "value", forge(wire.VELOCITY, R, 101, struct.pack("<4f", 0, 0, 0, -INF))),
+        ("measurement t inf", "value", forge(wire.MEASUREMENT, R, 101,
+                                             struct.pack("<d8fB", INF, *[0] * 9))),
+        ("obstacle nan", "value", forge(wire.MEASUREMENT, R, 101,
+                                        struct.pack("<d8fB2f", *[0] * 9 + [1, 0, NAN]))),
+        ("unknown op 10", "value", cmd(b"\x01\x00\x0a")),
+        ("op 0", "value", cmd(b"\x01\x00\x00")),
+        ("goal nan", "value", cmd(b"\x01\x00\x07" + struct.pack("<2f", 0, NAN))),
+        ("no gains", "value", cmd(b"\x01\x00\x08\x00")),
+        ("gain id 6", "value", cmd(b"\x01\x00\x08\x01\x06" + bytes(4))),
+        ("gain k1 twice", "value", cmd(b"\x01\x00\x08\x02" + bytes(10))),
+        ("state 6", "value", forge(wire.TELEMETRY, R, 101, b"\x06" + bytes(39))),
+        ("mode 2", "value", forge(wire.TELEMETRY, R, 101, b"\x00\x02" + bytes(38))),
+        ("ack result 4", "value", forge(wire.ACK, R, 101, b"\x01\x00\x04")),
+        ("first, opens the stream", None, vel(98)),
+        ("one skipped", None, good),
+        ("the same packet again", "replayed", good),
+        ("the first packet again", "replayed", vel(98)),
+        ("the skipped one, late", "out_of_order", vel(99)),
+        ("32 behind the newest", "stale", vel(100 - wire.WINDOW)),
+        ("half the number space back", "stale", vel(100 + 0x80000000)),
+    ]
+
+
+def block(tag, entries):
+    """A ```tag block for docs/WIRE.md: "head: hex" lines, the hex wrapped at 96 columns."""
+    lines = ["```" + tag]
+    for head, p in entries:
+        h = binascii.hexlify(p).decode()
+        first = head + ": "
+        lines.append((first + h[:96 - len(first)]).rstrip())
+        h = h[96 - len(first):]
+        while h:
+            lines.append("    " + h[:92])
+            h = h[92:]
+    return "\n".join(lines + ["```"])
+
+
+def corpus_entries():
+    return [("%s %s" % (r or "ok", n), p) for n, r, p in make_corpus()]
+
+
+def test_docs_corpus_is_generated_here():
+    assert list(tw.doc_block("wire-corpus")) == corpus_entries(), \
+        "regenerate: python tests/test_wire_fuzz.py --write"
+    doc = (ROOT / "docs" / "WIRE.md").read_text()
+    assert block("wire-corpus", corpus_entries()) in doc
+    assert block("wire-examples", tw.examples()) in doc
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.binary(max_size=100), st.binary(max_size=300))
+def test_hmac_matches_the_standard_library(key, msg):
+    assert wire.hmac_sha256(key, msg) == hmac.new(key, msg, hashlib.sha256).digest()
+    if len(key) == 32 and any(key):
+        tag = bytes(wire.Sender(key, 1).raw(7, 2, msg[:200], seq=5))[-16:]
+        head = struct.pack("<BBBBBBIH", 0x52, 0x50, 1, 7, 1, 2, 5, len(msg[:200]))
+        assert tag == hmac.new(key, head + msg[:200], hashlib.sha256).digest()[:16]
+
+
+def check(rx, data):
+    kind, x = rx.decode(data)
+    if kind is None:
+        assert x in wire.REASONS
+    else:
+        assert wire.MEASUREMENT <= kind <= wire.ACK
+    return kind, x
+
+
+@FUZZ
+@given(st.binary(max_size=400))
+def test_random_bytes_are_rejected(data):
+    rx = wire.Receiver(KEY, None)
+    assert check(rx, data)[0] is None
+    assert rx.rx_bad == 1 and sum(rx.counts().values()) == 1
+
+
+f32s = st.floats(width=32, allow_nan=False, allow_infinity=False)
+any_f32 = st.one_of(f32s, st.sampled_from([NAN, INF, -INF]))
+
+
+@st.composite
+def payloads(draw, floats=any_f32):
+    """(type, payload): mostly well-formed, with any floats, counts and enums."""
+    t = draw(st.integers(1, 5))
+    if t == wire.MEASUREMENT:
+        k = draw(st.integers(0, 12))
+        fl = draw(st.lists(floats, min_size=8 + 2 * k, max_size=8 + 2 * k))
+        p = struct.pack("<d8fB%df" % (2 * k), draw(st.floats()), *fl[:8], k, *fl[8:])
+    elif t == wire.VELOCITY:
+        p = struct.pack("<4f", *draw(st.lists(floats, min_size=4, max_size=4)))
+    elif t == wire.COMMAND:
+        op = draw(st.integers(0, 11))
+        p = struct.pack("<HB", draw(st.integers(0, 65535)), op)
+        if op == wire.SET_GOAL:
+            p += struct.pack("<2f", draw(floats), draw(floats))
+        elif op == wire.SET_CONTROLLER:
+            p += bytes([draw(st.integers(0, 255))])
+        elif op == wire.SET_GAINS:
+            ids = draw(st.lists(st.integers(0, 7), max_size=8))
+            p += bytes([len(ids)]) + b"".join(struct.pack("<Bf", i, draw(floats)) for i in ids)
+    elif t == wire.TELEMETRY:
+        p = struct.pack("<BB3fbIIIH3BII", draw(st.integers(0, 7)), draw(st.integers(0, 2)),
+                        draw(floats), draw(floats), draw(floats), draw(st.integers(-128, 127)),
+                        *draw(st.lists(st.integers(0, 2**32 - 1), min_size=3, max_size=3)),
+                        draw(st.integers(0, 65535)), 1, 2, 3, draw(st.integers(0, 2**32 - 1)),
+                        draw(st.integers(0, 2**32 - 1)))
+    else:
+        p = struct.pack("<HB", draw(st.integers(0, 65535)), draw(st.integers(0, 5)))
+    if draw(st.integers(0, 9)) == 0:  # now and then a bad size
+        p = p[:draw(st.integers(0, len(p)))] + draw(st.binary(max_size=8))
+    return t, p[:wire.MAX_PACKET - 28]
+
+
+def reencode(tx, kind, x):
+    if kind == wire.MEASUREMENT:
+        return tx.measurement(R, x, seq=0)
+    if kind == wire.VELOCITY:
+        return tx.velocity(R, *x, seq=0)
+    if kind == wire.COMMAND:
+        return tx.command(R, *x, seq=0)
+    if kind == wire.TELEMETRY:
+        return tx.telemetry(R, *[x[f] for f in wire.TELEMETRY_FIELDS], seq=0)
+    return tx.ack(R, *x, seq=0)
+
+
+@FUZZ
+@given(payloads())
+def test_signed_payloads_never_raise_and_round_trip(tp):
+    # what a key holder (or a buggy relay) could send: the tag is good, the payload anything
+    t, p = tp
+    tx = wire.Sender(KEY, wire.HOST)
+    pkt = bytes(tx.raw(t, R, p, seq=0))
+    kind, x = check(wire.Receiver(KEY, R), pkt)
+    if kind is None:
+        assert x in ("length", "value")
+        return
+    again = bytes(reencode(tx, kind, x))
+    if not (kind == wire.COMMAND and x[1] == wire.SET_GAINS):  # gains are re-sent in id order
+        assert again == pkt
+    assert wire.Receiver(KEY, R).decode(again)[1] == x or kind == wire.MEASUREMENT
+
+
+@FUZZ
+@given(payloads(floats=f32s), st.data())
+def test_any_bit_flip_or_truncation_is_rejected(tp, data):
+    t, p = tp
+    pkt = bytes(wire.Sender(KEY, wire.HOST).raw(t, R, p, seq=7))
+    i = data.draw(st.integers(0, len(pkt) - 1))
+    flipped = flip(pkt, i, data.draw(st.integers(0, 7)))
+    kind, x = check(wire.Receiver(KEY, R), flipped)
+    assert kind is None and x != "value" and x != "length", (i, x)
+    cut = data.draw(st.integers(0, len(pkt) - 1))
+    assert wire.Receiver(KEY, R).decode(pkt[:cut]) == (None, "short")
+    extra = data.draw(st.binary(min_size=1, max_size=300))
+    assert wire.Receiver(KEY, R).decode(pkt + extra) == (None, "long")
+
+
+def model(seen, seq, late):
+    """Reference replay rule: `seen` is the set of accepted numbers of one stream."""
+    if not seen:
+        return None
+    newest = max(seen)
+    if seq in seen or seq < min(seen):
+        return "replayed" if seq > newest - wire.WINDOW else "stale"
+    if seq > newest:
+        return None
+    if seq <= newest - wire.WINDOW:
+        return "stale"
+    return None if late else "out_of_order"
+
+
+@FUZZ
+@given(st.lists(st.integers(0, 80), min_size=1, max_size=40), st.booleans(),
+       st.integers(0, 2**32 - 1))
+def test_replay_window_matches_the_model(steps, late, base):
+    # seqs near each other, shifted by `base` so that some runs cross the 2^32 wrap
+    tx = wire.Sender(KEY, wire.HOST)
+    rx = wire.Receiver(KEY, R, late=late)
+    seen = set()
+    for s in steps:
+        want = model(seen, s, late)
+        got = rx.decode(tx.ack(R, 1, 0, seq=(base + s) & 0xFFFFFFFF))
+        assert got[1] == want if want else got[0] == wire.ACK, (s, sorted(seen), got)
+        if want is None:
+            seen.add(s)
+    gaps = max(seen) - min(seen) + 1 - len(seen)
+    assert rx.missed == gaps and rx.rx_ok == len(seen)
+
+
+def raises(fn, *args):
+    try:
+        fn(*args)
+    except ValueError:
+        return True
+    return False
+
+
+def test_bad_keys_and_arguments_raise():
+    for k in (bytes(32), KEY[:31], KEY + b"x"):  # zero key: not configured
+        assert raises(wire.Sender, k, 0) and raises(wire.Receiver, k, 0)
+    tx = wire.Sender(KEY, wire.HOST)
+    m = tw.meas(2)
+    m.n_obs = 9
+    assert raises(tx.measurement, R, m)
+    assert raises(tx.command, R, 1, wire.SET_GAINS, {"kp": 1.0})
+    assert raises(tx.command, R, 1, wire.SET_GAINS, {})
+    assert raises(tx.command, R, 1, 0) and raises(tx.command, R, 1, 10)
+    assert raises(tx.raw, 1, R, bytes(229))
+
+
+def test_header_and_sizes():
+    tx = wire.Sender(KEY, wire.HOST)
+    p = bytes(tx.velocity(R, 1.0, 2.0, 3.0, 4.0, seq=0x01020304))
+    assert p[:12] == b"RP\x01\x02\xf0\x03\x04\x03\x02\x01\x10\x00" and len(p) == 44
+    assert p[28:] == wire.hmac_sha256(KEY, p[:28])[:16]
+    for k in range(9):
+        assert len(tx.measurement(R, tw.meas(k))) == 69 + 8 * k
+    for op in range(1, 7):
+        assert len(tx.command(R, 1, op)) == 31
+    assert len(tx.command(R, 1, wire.SET_GOAL, (0.0, 0.0))) == 39
+    assert len(tx.command(R, 1, wire.SET_CONTROLLER, 1)) == 32
+    assert len(tx.command(R, 1, wire.SET_GAINS, dict.fromkeys(wire.GAIN_NAMES, 1.0))) == 62
+    assert len(tx.telemetry(0, *tw.TELE)) == 68 and len(tx.ack(0, 1, 0)) == 31
+
+
+def test_rejects_leave_the_window_alone():
+    tx = wire.Sender(KEY, wire.HOST)
+    rx = wire.Receiver(KEY, R)
+    assert rx.decode(tx.velocity(R, 0, 0, 0, 0, seq=10))[0] == wire.VELOCITY
+    bad = bytearray(tx.velocity(R, 0, 0, 0, 0, seq=500))
+    bad[20] ^= 1
+    assert rx.decode(bad) == (None, "tag")
+    assert rx.decode(tx.velocity(R, float("nan"), 0, 0, 0, seq=40)) == (None, "value")
+    assert rx.decode(tx.velocity(R, 0, 0, 0, 0, seq=11))[0] == wire.VELOCITY
+    assert rx.missed == 0 and rx.seq == 11
+
+
+def test_imports_and_decodes_under_micropython_64k():
+    exe = shutil.which("micropython") or str(pathlib.Path(sys.executable).parent / "micropython")
+    code = ("from shared_algo import wire\nfrom shared_algo.sensing import Measurement\n"
+            "k = bytes(range(1, 33))\nm = Measurement()\n"
+            "p = wire.Sender(k, wire.HOST).measurement(3, m)\n"
+            "assert wire.Receiver(k, 3).decode(p, m) == (wire.MEASUREMENT, m)\nprint('ok')")
+    r = subprocess.run([exe, "-X", "heapsize=64K", "-c", code], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60, env=dict(os.environ, MICROPYPATH=str(ROOT)))
+    assert r.stdout.strip() == "ok", r.stdout + r.stderr
+
+
+def write_docs():
+    """Rewrite the two blocks of docs/WIRE.md from the code."""
+    path = ROOT / "docs" / "WIRE.md"
+    doc = path.read_text()
+    for tag, entries in (("wire-examples", tw.examples()), ("wire-corpus", corpus_entries())):
+        a = doc.index("```" + tag + "\n")
+        b = doc.index("```\n", a + 3) + 3
+        doc = doc[:a] + block(tag, entries) + doc[b:]
+    path.write_text(doc)
+
+
+if __name__ == "__main__":  # prints the blocks; --write puts them into docs/WIRE.md
+    if "--write" in sys.argv:
+        write_docs()
+    else:
+        print(block("wire-examples", tw.examples()))
+        print()
+        print(block("wire-corpus", corpus_entries()))
