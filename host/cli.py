@@ -142,10 +142,46 @@ def add_bench(p):
     p.add_argument("--no-micropython", action="store_true", help="skip the on-interpreter benchmark")
 
 
+# ---- hil ---------------------------------------------------------------------------------
+def do_hil(args):
+    from sim_harness import hil, runner
+    sc = _scenario(args.scenario)
+    try:
+        summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s)
+    except hil.HilError as e:
+        raise PackError(str(e).splitlines()[0]) from None
+    if args.compare:
+        ref = runner.run(sc, horizon_s=args.duration_s)
+        summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
+    _write_json(args.json, summary)
+    print("%s host-in-the-loop (%s, lockstep, 6 robots on %s): %s" % (
+        sc.name, summary["mode"], summary["interpreter"].split(",")[0].split("=")[-1].strip("'"),
+        "SUCCESS" if summary["success"] else "FAILED: " + ", ".join(summary["failures"])))
+    print("  below 2 deg after %s s; final tilt %.2f deg; goal error %.3f m" % (
+        summary["settle_s"], summary["final_tilt_deg"], summary["goal_error_m"]))
+    for r in summary["per_robot"]:
+        print("  robot %d: sent %d, answered %d, received %s, rejected %s, missed %s, free heap %s B"
+              % (r["robot"], r["sent"], r["answered"], r["received"], r["rejected"], r["missed"], r["free_heap"]))
+    if "max_deviation_from_sim_m" in summary:
+        print("  largest deviation from the pure simulation: %.2e m" % summary["max_deviation_from_sim_m"])
+    print("wrote %s" % args.json)
+    return 0 if summary["success"] else 2
+
+
+def add_hil(p):
+    p.add_argument("--scenario", default="balance", help="built-in scenario name or a TOML file")
+    p.add_argument("--mode", choices=("onboard", "offboard"), default="onboard",
+                   help="onboard: robots run the controller; offboard: the host does (the paper's lab)")
+    p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--compare", action="store_true", help="also run the pure simulation and report the deviation")
+    p.add_argument("--json", default="out/hil.json")
+
+
 COMMANDS = {
     "sim": (do_sim, add_sim, "simulate one scenario: trajectory CSV, figure and summary"),
     "scenarios": (do_scenarios, add_scenarios, "list the built-in scenarios"),
     "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
+    "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
 
