@@ -21,7 +21,7 @@ from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, sense
 from sim_harness.metrics import Metrics
 from sim_harness.placement import start_configuration
-from sim_harness.runner import Trace, world_state
+from sim_harness.runner import Trace, sync_state, world_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "firmware"))
@@ -81,12 +81,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         new_ay = [0.0] * N_AGENTS
         for step in range(1, n_steps + 1):
             t = step * dt
-            state.t = t
-            state.ax[:] = pack.ax
-            state.ay[:] = pack.ay
-            state.nx[:] = pack.nx
-            state.ny[:] = pack.ny
-            state.nz[:] = pack.nz
+            sync_state(state, pack, t)
             for i, r in enumerate(robots):
                 m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
                 if mode == "onboard":

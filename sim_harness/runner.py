@@ -42,15 +42,21 @@ class Run:
             scenario, start, metrics, trace, controllers)
 
 
-def world_state(sc, pack, headings, state=None):
-    """Fill a shared_algo PackState from the simulator's pack (the full information)."""
-    state = state if state is not None else PackState()
+def sync_state(state, pack, t):
+    """Copy the pack's agents and nodes, and the time, into a shared_algo PackState."""
+    state.t = t
     state.ax[:] = pack.ax
     state.ay[:] = pack.ay
-    state.heading[:] = headings
     state.nx[:] = pack.nx
     state.ny[:] = pack.ny
     state.nz[:] = pack.nz
+
+
+def world_state(sc, pack, headings, state=None):
+    """A shared_algo PackState of the simulator's pack, obstacles and goal (full information)."""
+    state = state if state is not None else PackState()
+    sync_state(state, pack, 0.0)
+    state.heading[:] = headings
     state.discs = sc.discs
     state.polys = sc.polygons
     if sc.goal is not None:
@@ -109,12 +115,7 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     new_ay = [0.0] * N_AGENTS
     for step in range(1, n_steps + 1):
         t = step * dt
-        state.t = t
-        state.ax[:] = pack.ax
-        state.ay[:] = pack.ay
-        state.nx[:] = pack.nx
-        state.ny[:] = pack.ny
-        state.nz[:] = pack.nz
+        sync_state(state, pack, t)
         for i in range(N_AGENTS):
             if sc.loss > 0.0 and rng.random() < sc.loss:
                 stale[i] += 1
