@@ -96,7 +96,7 @@ def do_montecarlo(args):
                                         progress=not args.quiet)
     hist = pathlib.Path(args.hist or pathlib.Path(args.json).with_suffix(".png"))
     hist.parent.mkdir(parents=True, exist_ok=True)
-    plots.settle_histogram({args.controller: results}, hist)
+    plots.settle_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
     rep["histogram"] = str(hist)
     _write_json(args.json, rep)
     if args.trials_json:

@@ -1,6 +1,8 @@
 """Figures: a run (top view with paths, obstacles, goal and the load; tilt versus time) and the
 settle-time histogram of a Monte-Carlo study (the paper's Fig. 9)."""
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -62,10 +64,16 @@ def run_figure(run, path):
     return path
 
 
-def settle_histogram(studies, path, bins=30):
+def settle_histogram(studies, path, tick_s=0.02, bins=30):
     """Fig. 9: histogram of the time to first get below 2 degrees. `studies` maps a label to a
-    list of per-trial summaries."""
+    list of per-trial summaries; bin edges fall between whole control ticks of `tick_s`."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    every = [s["first_below_2deg_s"] for r in studies.values() for s in r if s["first_below_2deg_s"] is not None]
+    if every:
+        lo, hi = min(every), max(every)
+        width = tick_s * max(1, math.ceil((hi - lo) / tick_s / bins))
+        first = math.floor(lo / tick_s) * tick_s - tick_s / 2
+        bins = [first + k * width for k in range(int((hi - first) / width) + 2)]
     for label, results in studies.items():
         times = [s["first_below_2deg_s"] for s in results if s["first_below_2deg_s"] is not None]
         missed = len(results) - len(times)
