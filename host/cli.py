@@ -145,23 +145,71 @@ def add_bench(p):
 # ---- hil ---------------------------------------------------------------------------------
 def do_hil(args):
     from sim_harness import hil, runner
+
+    def robot_values(items, flag, lo, hi):
+        """["2=0.5", ...] -> {2: 0.5}; a bad item is a PackError naming the flag."""
+        out = {}
+        for item in items or ():
+            i, eq, v = item.partition("=")
+            try:
+                i, v = int(i), float(v)
+            except ValueError:
+                i = None
+            if not eq or i is None or not 0 <= i <= 5 or not lo <= v <= hi:
+                raise PackError("%s: expected ROBOT=VALUE with ROBOT 0..5 and VALUE in [%g, %g], got %r"
+                                % (flag, lo, hi, item))
+            out[i] = v
+        return out
+
     sc = _scenario(args.scenario)
+    robots = {}
+    for flag, field, items, hi in (("--loss-robot", "loss", args.loss_robot, 1.0),
+                                   ("--delay-robot", "delay_ms", args.delay_robot, float("inf"))):
+        for i, v in robot_values(items, flag, 0.0, hi).items():
+            robots.setdefault(i, {})[field] = v
+    link = {"loss": args.loss, "delay_ms": args.delay_ms, "jitter_ms": args.jitter_ms,
+            "uplink": args.uplink, "seed": args.link_seed, "robots": robots}
+    if args.clock == "lockstep" and (args.loss or args.delay_ms or args.jitter_ms or robots or args.uplink):
+        raise PackError("--loss, --delay-ms, --jitter-ms, --loss-robot, --delay-robot and --uplink "
+                        "need --clock realtime (lockstep waits for every answer)")
+    import signal
+
+    def terminated(signum, frame):  # SIGTERM ends the run like Ctrl-C: every robot is killed
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, terminated)
     try:
-        summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s)
+        summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s, clock=args.clock,
+                                     link=link, telemetry_hz=args.telemetry_hz,
+                                     reply_timeout_s=args.reply_timeout_s)
     except hil.HilError as e:
         raise PackError(str(e).splitlines()[0]) from None
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     if args.compare:
         ref = runner.run(sc, horizon_s=args.duration_s)
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
     _write_json(args.json, summary)
-    print("%s host-in-the-loop (%s, lockstep, 6 robots on %s): %s" % (
-        sc.name, summary["mode"], summary["interpreter"].split(",")[0].split("=")[-1].strip("'"),
+    print("%s host-in-the-loop (%s, %s, 6 robots on %s): %s" % (
+        sc.name, summary["mode"], summary["clock"],
+        summary["interpreter"].split(",")[0].split("=")[-1].strip("'"),
         "SUCCESS" if summary["success"] else "FAILED: " + ", ".join(summary["failures"])))
     print("  below 2 deg after %s s; final tilt %.2f deg; goal error %.3f m" % (
         summary["settle_s"], summary["final_tilt_deg"], summary["goal_error_m"]))
+    if summary["clock"] == "realtime":
+        print("  real time: %.2f s wall for %.2f s simulated at %g Hz; %d late ticks, worst lag %.1f ms; "
+              "telemetry %g Hz" % (summary["wall_s"], summary["horizon_s"], summary["rate_hz"],
+                                   summary["late_ticks"], summary["max_tick_lag_ms"], summary["telemetry_hz"]))
     for r in summary["per_robot"]:
-        print("  robot %d: sent %d, answered %d, received %s, rejected %s, missed %s, free heap %s B"
-              % (r["robot"], r["sent"], r["answered"], r["received"], r["rejected"], r["missed"], r["free_heap"]))
+        extra = ""
+        if summary["clock"] == "realtime":
+            ln = summary["link"]["robots"][r["robot"]]
+            extra = " (link: loss %g, delay %g ms, jitter %g ms%s)" % (
+                ln["loss"], ln["delay_ms"], ln["jitter_ms"],
+                "; telemetry dropped %d" % r["telemetry_dropped"] if "telemetry_dropped" in r else "")
+        print("  robot %d: sent %d, answered %d, dropped %d, received %s, rejected %s, missed %s, "
+              "free heap %s B%s" % (r["robot"], r["sent"], r["answered"], r["dropped"], r["received"],
+                                    r["rejected"], r["missed"], r["free_heap"], extra))
     if "max_deviation_from_sim_m" in summary:
         print("  largest deviation from the pure simulation: %.2e m" % summary["max_deviation_from_sim_m"])
     print("wrote %s" % args.json)
@@ -169,12 +217,76 @@ def do_hil(args):
 
 
 def add_hil(p):
+    p.epilog = ("--clock lockstep (default) is deterministic: the simulator waits for every robot's "
+                "answer each tick. --clock realtime ticks against the wall clock; the robots run "
+                "their real-time loop (250 ms timeout) and the simulator uses each robot's newest "
+                "telemetry. Only there can a per-robot link model (seeded) drop packets with "
+                "probability --loss and hold the rest --delay-ms plus uniform(0, --jitter-ms): "
+                "sim -> robot, and robot -> sim too with --uplink. Example: pack hil --clock realtime "
+                "--loss 0.2 --delay-ms 5 --jitter-ms 3 --loss-robot 2=0.5")
     p.add_argument("--scenario", default="balance", help="built-in scenario name or a TOML file")
     p.add_argument("--mode", choices=("onboard", "offboard"), default="onboard",
                    help="onboard: robots run the controller; offboard: the host does (the paper's lab)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (deterministic, default) or realtime (wall clock, link model)")
     p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--loss", type=float, default=0.0, help="realtime: probability a packet is dropped (default 0)")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="realtime: link delay [ms] (default 0)")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="realtime: extra delay, uniform in [0, J] ms")
+    p.add_argument("--loss-robot", action="append", metavar="ROBOT=P",
+                   help="realtime: loss of one robot's link (repeatable), e.g. 2=0.5")
+    p.add_argument("--delay-robot", action="append", metavar="ROBOT=MS",
+                   help="realtime: delay of one robot's link [ms] (repeatable)")
+    p.add_argument("--uplink", action="store_true",
+                   help="realtime: the link model applies to robot -> sim telemetry too")
+    p.add_argument("--link-seed", type=int, default=1, help="seed of the link model (default 1)")
+    p.add_argument("--telemetry-hz", type=float, default=100.0,
+                   help="realtime: the robots' telemetry rate, (0, 100] (default 100)")
+    p.add_argument("--reply-timeout-s", type=float, default=2.0,
+                   help="a robot silent this long is an error and every robot is killed (default 2)")
     p.add_argument("--compare", action="store_true", help="also run the pure simulation and report the deviation")
     p.add_argument("--json", default="out/hil.json")
+
+
+# ---- relay -------------------------------------------------------------------------------
+def do_relay(args):
+    import socket
+    from host import mocap, packconfig, relay
+    try:
+        cfg = packconfig.load(args.config)
+        if args.offboard:
+            cfg.mode = "offboard"
+        key = cfg.key()
+        source = mocap.make_source(cfg.source, **cfg.source_options)
+    except (packconfig.PackConfigError, mocap.MocapError) as e:
+        raise PackError(str(e)) from None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((args.bind, 0))
+    sock.setblocking(False)
+    try:
+        r = relay.Relay(cfg, key, sock=sock)
+    except OSError as e:
+        raise PackError("cannot resolve a robot address: %s" % e) from None
+    try:
+        source.open()
+    except mocap.MocapError as e:
+        sock.close()
+        raise PackError(str(e)) from None
+    print("relay: %s mode, %s controller, %d robots, mocap %s" % (cfg.mode, cfg.controller, len(r.links), cfg.source))
+    try:
+        relay.run(r, source, duration_s=args.duration_s)
+    finally:
+        source.close()
+        sock.close()
+    print(relay.status_line(r.status()))
+    return 0
+
+
+def add_relay(p):
+    p.add_argument("--config", required=True, help="the pack config (TOML)")
+    p.add_argument("--offboard", action="store_true", help="run the six controllers here, send velocities")
+    p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--bind", default="0.0.0.0", help="local address for the robots' telemetry")
 
 
 COMMANDS = {
@@ -182,6 +294,7 @@ COMMANDS = {
     "scenarios": (do_scenarios, add_scenarios, "list the built-in scenarios"),
     "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
     "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
+    "relay": (do_relay, add_relay, "the mocap relay: each robot gets only its own measurement"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
 

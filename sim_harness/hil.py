@@ -1,19 +1,49 @@
 """Host-in-the-loop: six copies of the unchanged firmware (firmware/main.py) on the real
-MicroPython unix port, the simulator as their world, in lockstep.
+MicroPython unix port, the simulator as their world, over UDP on 127.0.0.1. Two clocks:
 
-Each tick: the simulator's state goes through the one sensing function, is signed into the wire
-format and sent over UDP on 127.0.0.1 to each robot (onboard mode: its measurement; offboard
+lockstep (deterministic): each tick the simulator's state goes through the one sensing function,
+is signed into the wire format and sent to each robot (onboard mode: its measurement; offboard
 mode: the velocity the host's own controller for that robot computed from that measurement
 alone); the simulator waits until every robot has answered the tick with telemetry, turns each
 robot's wheel speeds into a world velocity by the forward omniwheel kinematics and its heading,
-and moves the agents. The simulator advances only when all six have answered: deterministic.
+and moves the agents. The robots run `clock: lockstep` (the packet's time is their clock).
+
+realtime: the robots run `clock: realtime` (their own 250 ms timeout, telemetry at
+telemetry_hz). The simulator ticks at the scenario's rate against time.monotonic(): at each tick
+it sends every robot its packet, then, until the next tick is due, takes whatever telemetry
+arrives (non-blocking, selectors) and moves each agent by the wheel speeds its robot reported
+last, weighted by how long each report was the newest within the tick. Nothing waits for a
+robot; a robot that sends nothing for reply_timeout_s, or whose process ends, is a HilError.
+
+Link model (realtime only; host process, seeded random.Random per robot and direction): between
+the simulator and each robot, each packet is dropped with probability `loss`, else held for
+`delay_ms` plus uniform(0, `jitter_ms`) and sent when due. sim -> robot always; robot -> sim
+too when `uplink` (the simulator then keeps moving each agent by the last wheel speeds it
+heard, as a lossy motor readout would). `link` is a dict:
+
+    {"loss": 0.2, "delay_ms": 5, "jitter_ms": 3, "uplink": False, "seed": 1,
+     "robots": {2: {"loss": 0.5}}}          # per-robot overrides of loss/delay_ms/jitter_ms
+
+Hooks: on_tick(t, pack, session) is called after each tick. `session` (a Session) can cut a
+robot's link (`cut(i)`: nothing more is sent to it; the halt is timed), send a broadcast e-stop
+(`estop()`: the ack and the first stopped telemetry of each robot are timed), and inject raw
+datagrams from a socket of its own (`inject(i, data)`), e.g. forged packets or replays of
+`captured[i]`, the valid packets the session sent robot i (commands and setpoints).
+
+Every robot process is killed by its pid when run_hil returns or raises (HilError,
+KeyboardInterrupt, anything); HilError.pids lists the session's robot pids.
 """
 
+import heapq
 import math
 import os
 import random
+import selectors
+import socket
 import subprocess
 import sys
+import time
+from collections import deque
 
 from shared_algo import omni, wire
 from shared_algo.controller import make_controller
@@ -27,9 +57,18 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "firmware"))
 from soak import FirmwareProcess, find_micropython  # noqa: E402
 
+CLOCKS = ("lockstep", "realtime")
+MODES = ("onboard", "offboard")
+ESTOP_STATE = wire.STATE_NAMES.index("estop")
+_LINK_KEYS = ("loss", "delay_ms", "jitter_ms")
+_RECV_BURST = 64  # most datagrams read from one robot's socket per wake-up
+
 
 class HilError(RuntimeError):
-    """A robot did not start, did not take a command, or stopped answering."""
+    """A robot did not start, did not take a command, or stopped answering. `pids`: the pids of
+    the session's robot processes (all of them gone by the time the error reaches the caller)."""
+
+    pids = ()
 
 
 def interpreter():
@@ -40,10 +79,328 @@ def interpreter():
     return out.stdout.strip()
 
 
-def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0, on_tick=None):
-    """Run scenario `sc` host-in-the-loop; returns (summary dict, Trace)."""
-    if mode not in ("onboard", "offboard"):
+# -- the link model -----------------------------------------------------------------------------
+class Link:
+    """One direction of one robot's link: put() drops a packet with probability `loss`, else
+    queues it to be due delay_ms + uniform(0, jitter_ms) later; due(now) pops those due."""
+
+    def __init__(self, rng, loss=0.0, delay_ms=0.0, jitter_ms=0.0):
+        self.rng = rng
+        self.loss = float(loss)
+        self.delay_s = delay_ms / 1000.0
+        self.jitter_s = jitter_ms / 1000.0
+        self.q = []
+        self._n = 0
+        self.dropped = 0
+        self.passed = 0
+        self.last_out = None  # monotonic time the newest packet left the link
+
+    def spec(self):
+        return {"loss": self.loss, "delay_ms": self.delay_s * 1000.0, "jitter_ms": self.jitter_s * 1000.0}
+
+    def put(self, data, now):
+        """Take one packet (bytes) at time now; False if it was dropped."""
+        if self.rng.random() < self.loss:  # one draw per packet whatever the loss: reproducible
+            self.dropped += 1
+            return False
+        due = now + self.delay_s
+        if self.jitter_s > 0.0:
+            due += self.rng.uniform(0.0, self.jitter_s)
+        self._n += 1
+        heapq.heappush(self.q, (due, self._n, data))
+        return True
+
+    def next_due(self):
+        return self.q[0][0] if self.q else math.inf
+
+    def due(self, now):
+        while self.q and self.q[0][0] <= now:
+            self.passed += 1
+            yield heapq.heappop(self.q)[2]
+
+
+def link_specs(link):
+    """Check a link dict (see the module docstring); returns (per-robot spec list, uplink, seed).
+    Raises HilError naming the bad field."""
+    link = dict(link or {})
+    unknown = set(link) - set(_LINK_KEYS) - {"uplink", "seed", "robots"}
+    if unknown:
+        raise HilError("link: unknown field(s) %s" % ", ".join(sorted(unknown)))
+    base = {k: link.get(k, 0.0) for k in _LINK_KEYS}
+    specs = [dict(base) for _ in range(N_AGENTS)]
+    for i, over in (link.get("robots") or {}).items():
+        if not isinstance(i, int) or not 0 <= i < N_AGENTS:
+            raise HilError("link: robot %r: must be 0..%d" % (i, N_AGENTS - 1))
+        for k in over:
+            if k not in _LINK_KEYS:
+                raise HilError("link: robot %d: unknown field %r" % (i, k))
+        specs[i].update(over)
+    for i, s in enumerate(specs):
+        for k, v in s.items():
+            if not isinstance(v, (int, float)) or v != v or v < 0 or (k == "loss" and v > 1):
+                raise HilError("link: robot %d: %s must be %s, got %r" % (
+                    i, k, "in [0, 1]" if k == "loss" else "a number >= 0", v))
+    return specs, bool(link.get("uplink", False)), int(link.get("seed", 1))
+
+
+def _idle_link(specs):
+    return all(s["loss"] == 0 and s["delay_ms"] == 0 and s["jitter_ms"] == 0 for s in specs)
+
+
+# -- the session --------------------------------------------------------------------------------
+class Session:
+    """The robots of one run and what the host did with them (see the module docstring)."""
+
+    def __init__(self, clock, key, specs, uplink, seed, reply_timeout_s):
+        self.clock = clock
+        self.key = key
+        self.reply_timeout_s = reply_timeout_s
+        self.robots = []
+        self.down = [Link(random.Random("down:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
+        self.up = ([Link(random.Random("up:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
+                   if uplink else None)
+        self.uplink = uplink
+        self.sent = [0] * N_AGENTS  # setpoints the simulator sent (handed to the link)
+        self.answered = [0] * N_AGENTS  # telemetry packets the simulator took in
+        self.injected = [0] * N_AGENTS
+        self.last_tel = [None] * N_AGENTS
+        self.captured = [deque(maxlen=64) for _ in range(N_AGENTS)]  # valid packets sent robot i
+        self.t = 0.0  # simulated time of the last tick
+        self.halts = {}  # robot -> {"cut_t", "moving", "zero_at", "halt_s"}
+        self.estops = None
+        self._estop_ids = None
+        self._attacker = None
+        self._sel = None
+        self._last_heard = [0.0] * N_AGENTS
+        self._tel_wall = [0.0] * N_AGENTS  # monotonic time of the newest telemetry taken in
+        self._cmd = 0
+        self._bcast = wire.Sender(key, wire.HOST, int(time.time() * 1000) & 0xFFFFFFFF)
+        # realtime motion: world velocity from the newest telemetry, and its integral this tick
+        self.vel = [(0.0, 0.0)] * N_AGENTS
+        self._acc = [[0.0, 0.0] for _ in range(N_AGENTS)]
+        self._seg = [0.0] * N_AGENTS
+        self.headings = None
+        self._omni = omni.Omni()
+
+    # -- processes -----------------------------------------------------------------------------
+    def pids(self):
+        return [r.proc.pid for r in self.robots]
+
+    def start(self, cfg, heap):
+        self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key))
+
+    def close(self):
+        """Kill every robot by its pid and close the sockets; never raises."""
+        for r in self.robots:
+            try:
+                r.close()
+            except BaseException:  # noqa: BLE001  (one stuck robot must not spare the others)
+                try:
+                    r.proc.kill()
+                except OSError:
+                    pass
+        if self._attacker is not None:
+            self._attacker.close()
+        if self._sel is not None:
+            self._sel.close()
+
+    def check_alive(self):
+        for r in self.robots:
+            rc = r.proc.poll()
+            if rc is not None:
+                raise HilError("robot %d: its process ended (exit %s):\n%s" % (r.rid, rc, r.console()[-2000:]))
+
+    # -- commands ------------------------------------------------------------------------------
+    def command(self, i, op, arg=None, timeout_s=None):
+        """Send robot i a command (captured for replays) and wait for its ack; the result name."""
+        r = self.robots[i]
+        self._cmd += 1
+        pkt = bytes(r.tx.command(r.rid, self._cmd, op, arg))
+        self.captured[i].append(pkt)
+        r.send(pkt)
+        t_end = time.monotonic() + (timeout_s or self.reply_timeout_s)
+        while True:
+            a = r.expect(wire.ACK, t_end - time.monotonic())
+            if a is None:
+                return None
+            if a[0] == self._cmd:
+                return wire.RESULT_NAMES[a[1]]
+
+    def estop(self):
+        """E-stop every robot now: one broadcast (dest 255) command, sent to each robot's
+        address from the socket its setpoints come from, outside the link model. In real time
+        each robot's ack and its first telemetry showing estop with zero wheels are timed."""
+        self._cmd += 1
+        pkt = bytes(self._bcast.command(wire.BROADCAST, self._cmd, wire.ESTOP))
+        self._estop_ids = self._cmd
+        self.estops = []
+        for r in self.robots:
+            sent = time.monotonic()
+            r.send(pkt)
+            self.estops.append({"robot": r.rid, "sent": sent, "t": self.t, "ack_s": None,
+                                "telemetry_s": None, "result": None})
+        return pkt
+
+    def cut(self, i):
+        """From now on nothing more reaches robot i (its link drops everything); in real time
+        the time from the last packet it was sent to its first telemetry with zero wheels is
+        recorded in halts[i]. Real time only (lockstep would wait for its answer)."""
+        if self.clock != "realtime":
+            raise HilError("cut(%d): only with the realtime clock" % i)
+        self.down[i].loss = 1.0
+        tel = self.last_tel[i]
+        self.halts[i] = {"robot": i, "cut_t": self.t, "moving": bool(tel and any(tel["wheels"])),
+                         "last_sent": self.down[i].last_out, "zero_at": None, "halt_s": None}
+
+    def inject(self, i, data):
+        """Send robot i a raw datagram from a socket of the session's own (not a setpoint)."""
+        if self._attacker is None:
+            self._attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._attacker.bind(("127.0.0.1", 0))
+        self._attacker.sendto(bytes(data), self.robots[i].addr)
+        self.injected[i] += 1
+
+    # -- setpoints -----------------------------------------------------------------------------
+    def send_setpoint(self, i, pkt, now):
+        pkt = bytes(pkt)
+        self.sent[i] += 1
+        if self.clock == "lockstep":
+            self.captured[i].append(pkt)
+            self.robots[i].send(pkt)
+        elif self.down[i].put(pkt, now):
+            self._flush(i, now)
+
+    def _flush(self, i, now):
+        link = self.down[i]
+        if link.q and link.q[0][0] <= now:
+            r = self.robots[i]
+            for pkt in link.due(now):
+                r.send(pkt)
+                self.captured[i].append(pkt)
+                link.last_out = time.monotonic()
+
+    # -- real time: receiving ------------------------------------------------------------------
+    def begin_realtime(self, headings):
+        self.headings = headings
+        self._sel = selectors.DefaultSelector()
+        for i, r in enumerate(self.robots):
+            r.drain()
+            r.sock.setblocking(False)
+            self._sel.register(r.sock, selectors.EVENT_READ, i)
+        now = time.monotonic()
+        self._last_heard = [now] * N_AGENTS
+        self._seg = [now] * N_AGENTS
+
+    def service(self, until):
+        """Until monotonic time `until`: send due packets, take in whatever the robots send.
+        Returns at `until` (at once if it has passed, after one non-blocking look)."""
+        while True:
+            now = time.monotonic()
+            for i in range(N_AGENTS):
+                self._flush(i, now)
+                if self.up is not None:
+                    for data in self.up[i].due(now):
+                        self._take(i, data, now)
+            for i in range(N_AGENTS):
+                if now - self._last_heard[i] > self.reply_timeout_s:
+                    self.check_alive()
+                    raise HilError("robot %d sent nothing for %.1f s (more than %.1f s):\n%s" % (
+                        i, now - self._last_heard[i], self.reply_timeout_s, self.robots[i].console()[-2000:]))
+            wake = until
+            for i in range(N_AGENTS):
+                wake = min(wake, self.down[i].next_due())
+                if self.up is not None:
+                    wake = min(wake, self.up[i].next_due())
+            ready = self._sel.select(max(0.0, wake - now))
+            now = time.monotonic()
+            for key, _ in ready:
+                i = key.data
+                sock = self.robots[i].sock
+                for _ in range(_RECV_BURST):
+                    try:
+                        data = sock.recv(512)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        break  # e.g. ECONNREFUSED: nothing to take
+                    self._last_heard[i] = now
+                    if self.up is None:
+                        self._take(i, data, now)
+                    elif self.up[i].put(data, now):
+                        for d in self.up[i].due(now):
+                            self._take(i, d, now)
+            if now >= until:
+                return
+
+    def _take(self, i, data, now):
+        """A datagram from robot i reaches the simulator."""
+        kind, x = self.robots[i].rx.decode(data)
+        if kind == wire.TELEMETRY:
+            self.answered[i] += 1
+            self.last_tel[i] = x
+            self._tel_wall[i] = now
+            vx, vy = self._world_velocity(i, x["wheels"])
+            acc, v = self._acc[i], self.vel[i]
+            dt = now - self._seg[i]
+            acc[0] += v[0] * dt
+            acc[1] += v[1] * dt
+            self._seg[i] = now
+            self.vel[i] = (vx, vy)
+            stopped = not any(x["wheels"])
+            h = self.halts.get(i)
+            if (h is not None and h["zero_at"] is None and stopped and not self.down[i].q
+                    and h["last_sent"] is not None):
+                last = self.down[i].last_out
+                h["last_sent"] = last
+                if now > last:
+                    h["zero_at"] = now
+                    h["halt_s"] = now - last
+            if self.estops is not None and stopped and x["state"] == ESTOP_STATE:
+                e = self.estops[i]
+                if e["telemetry_s"] is None:
+                    e["telemetry_s"] = now - e["sent"]
+        elif kind == wire.ACK:
+            if self.estops is not None and x[0] == self._estop_ids:
+                e = self.estops[i]
+                if e["ack_s"] is None:
+                    e["ack_s"] = now - e["sent"]
+                    e["result"] = wire.RESULT_NAMES[x[1]]
+
+    def _world_velocity(self, i, w):
+        bx, by, _wz = self._omni.forward(w)
+        return omni.body_to_world(bx, by, self.headings[i])
+
+    def displacement(self, i, now, span, dt):
+        """Robot i's move over the tick that ended at `now` and lasted `span` wall seconds,
+        scaled to dt simulated seconds."""
+        acc, v = self._acc[i], self.vel[i]
+        seg = now - self._seg[i]
+        x = acc[0] + v[0] * seg
+        y = acc[1] + v[1] * seg
+        acc[0] = acc[1] = 0.0
+        self._seg[i] = now
+        k = dt / span if span > 0.0 else 1.0
+        return x * k, y * k
+
+
+# -- the run ------------------------------------------------------------------------------------
+def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0, on_tick=None,
+            clock="lockstep", link=None, telemetry_hz=100.0):
+    """Run scenario `sc` host-in-the-loop; returns (summary dict, Trace).
+    clock: "lockstep" or "realtime"; link: the link model (realtime only, see the module
+    docstring); telemetry_hz: the robots' telemetry rate in real time (lockstep answers every
+    setpoint); on_tick(t, pack, session) after every tick."""
+    if mode not in MODES:
         raise HilError("mode must be onboard or offboard, not %r" % mode)
+    if clock not in CLOCKS:
+        raise HilError("clock must be lockstep or realtime, not %r" % clock)
+    specs, uplink, link_seed = link_specs(link)
+    if clock == "lockstep" and (not _idle_link(specs) or uplink):
+        raise HilError("packet loss, delay and jitter need the realtime clock (lockstep waits for every answer)")
+    if not 0 < telemetry_hz <= 100:
+        raise HilError("telemetry_hz must be in (0, 100], not %r" % telemetry_hz)
+    if not reply_timeout_s > 0:
+        raise HilError("reply_timeout_s must be > 0, not %r" % reply_timeout_s)
     start = start_configuration(sc, random.Random(sc.seed))
     pack, headings = start.pack, start.headings
     g = sc.geometry
@@ -57,77 +414,154 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     state.goal_x, state.goal_y = goal
     metrics = Metrics(sc, g, goal)
     trace = Trace()
-    wheels = omni.Omni()
     meas = [Measurement() for _ in range(N_AGENTS)]
     host_ctrl = [make_controller(sc.controller, i, params) for i in range(N_AGENTS)] if mode == "offboard" else None
-    robots = []
-    sent = [0] * N_AGENTS
-    answered = [0] * N_AGENTS
-    last_tel = [None] * N_AGENTS
+    ses = Session(clock, key, specs, uplink, link_seed, reply_timeout_s)
+    timing = {}
     try:
         for i in range(N_AGENTS):
-            robots.append(FirmwareProcess({"id": i, "clock": "lockstep", "mode": mode, "preset": sc.preset,
-                                           "controller": sc.controller}, heap=heap, key=key))
+            cfg = {"id": i, "clock": clock, "mode": mode, "preset": sc.preset, "controller": sc.controller}
+            if clock == "realtime":
+                cfg["telemetry_hz"] = telemetry_hz
+            ses.start(cfg, heap)
         gains = {k: params[k] for k in ("k1", "k2", "k3", "v_max", "node_z", "z_tol")}
-        for r in robots:
+        for i, r in enumerate(ses.robots):
             for op, arg in ((wire.SET_GAINS, gains), (wire.ARM, None), (wire.START, None)):
-                res = r.command(op, arg)
+                res = ses.command(i, op, arg)
                 if res != "ok":
                     raise HilError("robot %d: %s was answered %r:\n%s" % (r.rid, wire.OP_NAMES[op], res, r.console()))
         tilt = pack.tilt_deg()
         metrics.observe(0.0, tilt, pack, 1.0)
         trace.add(0.0, tilt, pack)
-        new_ax = [0.0] * N_AGENTS
-        new_ay = [0.0] * N_AGENTS
-        for step in range(1, n_steps + 1):
-            t = step * dt
-            sync_state(state, pack, t)
-            for i, r in enumerate(robots):
-                m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
-                if mode == "onboard":
-                    r.send(r.tx.measurement(i, m))
-                else:
-                    vx, vy = host_ctrl[i].step(m)
-                    r.send(r.tx.velocity(i, vx, vy, 0.0, m.heading))
-                sent[i] += 1
-            for i, r in enumerate(robots):
-                tel = r.expect(wire.TELEMETRY, reply_timeout_s)
-                if tel is None:
-                    raise HilError("robot %d did not answer tick %d:\n%s" % (i, step, r.console()[-2000:]))
-                answered[i] += 1
-                last_tel[i] = tel
-                bx, by, _wz = wheels.forward(tel["wheels"])  # what the robot's wheels do
-                vx, vy = omni.body_to_world(bx, by, headings[i])
-                new_ax[i] = pack.ax[i] + vx * dt
-                new_ay[i] = pack.ay[i] + vy * dt
-            frac = pack.move_agents(new_ax, new_ay)
-            tilt = pack.tilt_deg()
-            metrics.observe(t, tilt, pack, frac)
-            trace.add(t, tilt, pack)
-            if on_tick is not None:
-                on_tick(t, pack, robots)
+        step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps)
+        if clock == "lockstep":
+            _run_lockstep(*step_args)
+        else:
+            timing = _run_realtime(*step_args)
+        ses.check_alive()
         interp = interpreter()
+    except HilError as e:
+        e.pids = ses.pids()
+        raise
     finally:
-        for r in robots:
-            r.close()
+        ses.close()
     metrics.finish(pack, host_ctrl or [])
     s = metrics.summary()
     per_robot = []
     for i in range(N_AGENTS):
-        tel = last_tel[i] or {}
-        per_robot.append({"robot": i, "sent": sent[i], "answered": answered[i],
-                          "received": tel.get("rx"), "rejected": tel.get("rejected"),
-                          "missed": tel.get("missed"), "free_heap": tel.get("free_heap"),
-                          "loop_us": tel.get("loop_us")})
+        tel = ses.last_tel[i] or {}
+        d = {"robot": i, "sent": ses.sent[i], "dropped": ses.down[i].dropped, "answered": ses.answered[i],
+             "received": tel.get("rx"), "rejected": tel.get("rejected"), "missed": tel.get("missed"),
+             "injected": ses.injected[i], "free_heap": tel.get("free_heap"), "loop_us": tel.get("loop_us"),
+             "state": wire.STATE_NAMES[tel["state"]] if tel else None}
+        if ses.up is not None:
+            d["telemetry_dropped"] = ses.up[i].dropped
+        per_robot.append(d)
     summary = {
         "scenario": sc.name, "success": s["success"], "failures": s["failures"], "robots": N_AGENTS,
-        "interpreter": interp, "mode": mode, "clock": "lockstep",
+        "interpreter": interp, "mode": mode, "clock": clock,
         "settle_s": s["first_below_2deg_s"], "stays_below_s": s["settle_s"],
         "final_tilt_deg": s["final_tilt_deg"], "goal_error_m": s["goal_error_m"],
         "max_residual_m": s["max_residual_m"], "compression_violations": s["compression_violations"],
+        "horizon_s": n_steps * dt, "rate_hz": sc.rate_hz,
         "per_robot": per_robot,
     }
+    if clock == "realtime":
+        summary["telemetry_hz"] = telemetry_hz
+        summary["link"] = {"uplink": uplink, "seed": link_seed, "robots": [ses.down[i].spec() for i in range(N_AGENTS)]}
+        summary.update(timing)
+    if ses.halts:
+        summary["halts"] = [{k: h[k] for k in ("robot", "cut_t", "moving", "halt_s")}
+                            for _, h in sorted(ses.halts.items())]
+    if ses.estops is not None:
+        summary["estop"] = [{k: e[k] for k in ("robot", "t", "result", "ack_s", "telemetry_s")}
+                            for e in ses.estops]
     return summary, trace
+
+
+def _setpoint(mode, i, r, m, host_ctrl):
+    if mode == "onboard":
+        return r.tx.measurement(i, m)
+    vx, vy = host_ctrl[i].step(m)
+    return r.tx.velocity(i, vx, vy, 0.0, m.heading)
+
+
+def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps):
+    g = sc.geometry
+    wheels = omni.Omni()
+    new_ax = [0.0] * N_AGENTS
+    new_ay = [0.0] * N_AGENTS
+    robots = ses.robots
+    for step in range(1, n_steps + 1):
+        t = step * dt
+        sync_state(state, pack, t)
+        ses.check_alive()  # a robot that has gone is an error now, not after reply_timeout_s
+        for i, r in enumerate(robots):
+            m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
+            ses.send_setpoint(i, _setpoint(mode, i, r, m, host_ctrl), 0.0)
+        for i, r in enumerate(robots):
+            tel = r.expect(wire.TELEMETRY, ses.reply_timeout_s)
+            if tel is None:
+                ses.check_alive()
+                raise HilError("robot %d did not answer tick %d within %.1f s:\n%s" % (
+                    i, step, ses.reply_timeout_s, r.console()[-2000:]))
+            ses.answered[i] += 1
+            ses.last_tel[i] = tel
+            bx, by, _wz = wheels.forward(tel["wheels"])  # what the robot's wheels do
+            vx, vy = omni.body_to_world(bx, by, headings[i])
+            new_ax[i] = pack.ax[i] + vx * dt
+            new_ay[i] = pack.ay[i] + vy * dt
+        frac = pack.move_agents(new_ax, new_ay)
+        tilt = pack.tilt_deg()
+        metrics.observe(t, tilt, pack, frac)
+        trace.add(t, tilt, pack)
+        ses.t = t
+        if on_tick is not None:
+            on_tick(t, pack, ses)
+
+
+def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps):
+    g = sc.geometry
+    new_ax = [0.0] * N_AGENTS
+    new_ay = [0.0] * N_AGENTS
+    robots = ses.robots
+    ses.begin_realtime(headings)
+    late = 0
+    worst_lag = 0.0
+    t0 = time.monotonic()
+    w0 = t0
+    for step in range(1, n_steps + 1):
+        t = step * dt
+        sync_state(state, pack, t)
+        for i, r in enumerate(robots):
+            m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
+            ses.send_setpoint(i, _setpoint(mode, i, r, m, host_ctrl), time.monotonic())
+        lag = time.monotonic() - (t0 + (step - 1) * dt)  # the last of this tick's sends vs its due time
+        worst_lag = max(worst_lag, lag)
+        if lag > 0.5 * dt:
+            late += 1
+        ses.service(t0 + step * dt)
+        w1 = time.monotonic()
+        for i in range(N_AGENTS):
+            dx, dy = ses.displacement(i, w1, w1 - w0, dt)
+            new_ax[i] = pack.ax[i] + dx
+            new_ay[i] = pack.ay[i] + dy
+        w0 = w1
+        frac = pack.move_agents(new_ax, new_ay)
+        tilt = pack.tilt_deg()
+        metrics.observe(t, tilt, pack, frac)
+        trace.add(t, tilt, pack)
+        ses.t = t
+        ses.check_alive()
+        if on_tick is not None:
+            on_tick(t, pack, ses)
+    wall = time.monotonic() - t0
+    # let queued packets out and the last telemetry in, so the robots' counters are complete
+    linger = max(ses.down[i].delay_s + ses.down[i].jitter_s for i in range(N_AGENTS))
+    if ses.up is not None:
+        linger += max(ses.up[i].delay_s + ses.up[i].jitter_s for i in range(N_AGENTS))
+    ses.service(time.monotonic() + linger + 0.1)
+    return {"wall_s": wall, "late_ticks": late, "max_tick_lag_ms": 1000.0 * worst_lag}
 
 
 def max_deviation_m(trace_a, trace_b):

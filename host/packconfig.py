@@ -1,0 +1,208 @@
+"""The pack config (TOML) the relay runs from: which mocap rigid bodies are the six agents, the
+load (one body, or its three corners) and the obstacles; each robot's address; the goal, rates,
+limits and the key file. `load(path)` validates every field and raises
+PackConfigError("file: field: problem")."""
+
+import dataclasses
+import math
+import os
+import pathlib
+import tomllib
+
+from shared_algo import params as algo_params
+from shared_algo.controller import CONTROLLERS
+
+
+class PackConfigError(ValueError):
+    """A bad pack config; the message names the file and the field."""
+
+
+@dataclasses.dataclass
+class Robot:
+    id: int                 # 0..5; holds node id // 2
+    body: str               # its mocap rigid body name
+    host: str               # address or hostname (pack-<id>.local)
+    port: int = 5800
+
+
+@dataclasses.dataclass
+class PackConfig:
+    path: str = "<pack config>"
+    preset: str = "lab"
+    mode: str = "onboard"            # onboard: robots run the controller; offboard: the relay does
+    controller: str = "toggle"
+    key_file: str = ""
+    rate_hz: float = 50.0            # packets to each robot per second (at most one per frame)
+    sensor_range_m: float = 0.35
+    goal: tuple | None = None        # goal of the load centre [m]; None: hold where it is
+    tilt_stop_deg: float = 15.0      # the pack stops beyond this tilt
+    frame_timeout_ms: float = 100.0  # no mocap frame for this long: every robot stops
+    min_mocap_hz: float = 60.0       # status warns below these rates
+    min_packet_hz: float = 20.0
+    source: str = "natnet"
+    source_options: dict = dataclasses.field(default_factory=dict)
+    robots: list = dataclasses.field(default_factory=list)
+    load_body: str | None = None     # the load as one rigid body ...
+    node_offsets: list | None = None  # ... with its nodes at these body-frame offsets [m]
+    corner_bodies: list | None = None  # or: three bodies at the load's corners, nodes 0, 1, 2
+    obstacle_bodies: list = dataclasses.field(default_factory=list)  # [(name, radius_m)]
+    gains: dict = dataclasses.field(default_factory=dict)
+
+    def controller_params(self):
+        return algo_params.controller_params(self.preset, **self.gains)
+
+    def key(self):
+        """The pack key (32 bytes) from key_file: 64 hex digits, or 32 raw bytes."""
+        p = pathlib.Path(os.path.expanduser(self.key_file))
+        try:
+            raw = p.read_bytes()
+        except OSError as e:
+            raise PackConfigError("%s: key_file: cannot read %s (%s); run `pack provision`"
+                                  % (self.path, p, e.strerror)) from None
+        text = raw.strip()
+        if len(text) == 64:
+            try:
+                return bytes.fromhex(text.decode("ascii"))
+            except (ValueError, UnicodeDecodeError):
+                pass
+        if len(raw) == 32:
+            return raw
+        raise PackConfigError("%s: key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+
+
+def default_node_offsets(preset):
+    """Nodes of an equilateral load in its body frame: node j at 90 + 120 j degrees."""
+    R = algo_params.geometry(preset)["circumradius_m"]
+    return [(R * math.cos(math.radians(90 + 120 * j)), R * math.sin(math.radians(90 + 120 * j)), 0.0)
+            for j in range(3)]
+
+
+def _num(where, v, lo=-math.inf, hi=math.inf):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise PackConfigError("%s: expected a number, got %r" % (where, v))
+    if not lo <= v <= hi:
+        raise PackConfigError("%s: %g is outside [%g, %g]" % (where, v, lo, hi))
+    return float(v)
+
+
+def _str(where, v):
+    if not isinstance(v, str) or not v:
+        raise PackConfigError("%s: expected a non-empty string, got %r" % (where, v))
+    return v
+
+
+def _known(where, table, known):
+    for k in table:
+        if k not in known:
+            raise PackConfigError("%s: %s: unknown field (known: %s)" % (where, k, ", ".join(sorted(known))))
+
+
+def parse(doc, path="<pack config>"):
+    cfg = PackConfig(path=str(path))
+    _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller"})
+    pk = doc.get("pack", {})
+    _known("%s: pack" % path, pk, {"preset", "mode", "controller", "key_file", "rate_hz", "sensor_range_m",
+                                   "goal", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz"})
+    cfg.preset = _str("%s: pack.preset" % path, pk.get("preset", cfg.preset))
+    if cfg.preset not in algo_params.PRESETS:
+        raise PackConfigError("%s: pack.preset: unknown preset %r (known: %s)"
+                              % (path, cfg.preset, ", ".join(sorted(algo_params.PRESETS))))
+    cfg.mode = pk.get("mode", cfg.mode)
+    if cfg.mode not in ("onboard", "offboard"):
+        raise PackConfigError("%s: pack.mode: expected 'onboard' or 'offboard', got %r" % (path, cfg.mode))
+    cfg.controller = _str("%s: pack.controller" % path, pk.get("controller", cfg.controller))
+    if cfg.controller not in CONTROLLERS:
+        raise PackConfigError("%s: pack.controller: unknown controller %r (known: %s)"
+                              % (path, cfg.controller, ", ".join(sorted(CONTROLLERS))))
+    cfg.key_file = _str("%s: pack.key_file" % path, pk.get("key_file", "~/.config/robotic-pack/pack.key"))
+    for name, lo, hi in (("rate_hz", 1, 1000), ("sensor_range_m", 0, 10), ("tilt_stop_deg", 0.5, 45),
+                         ("frame_timeout_ms", 5, 5000), ("min_mocap_hz", 0, 1000), ("min_packet_hz", 0, 1000)):
+        if name in pk:
+            setattr(cfg, name, _num("%s: pack.%s" % (path, name), pk[name], lo, hi))
+    if "goal" in pk:
+        g = pk["goal"]
+        if not (isinstance(g, list) and len(g) == 2):
+            raise PackConfigError("%s: pack.goal: expected [x, y] in metres, got %r" % (path, g))
+        cfg.goal = (_num("%s: pack.goal[0]" % path, g[0]), _num("%s: pack.goal[1]" % path, g[1]))
+    mc = dict(doc.get("mocap", {}))
+    cfg.source = _str("%s: mocap.source" % path, mc.pop("source", cfg.source))
+    cfg.source_options = mc
+    ctl = doc.get("controller", {})
+    for k, v in ctl.items():
+        if k not in algo_params.CONTROLLER_DEFAULTS:
+            raise PackConfigError("%s: controller.%s: unknown controller parameter" % (path, k))
+        cfg.gains[k] = _num("%s: controller.%s" % (path, k), v)
+    _load_section(cfg, doc.get("load"), path)
+    _robots_section(cfg, doc.get("robots"), path)
+    obs = doc.get("obstacles", [])
+    if not isinstance(obs, list):
+        raise PackConfigError("%s: obstacles: expected [[obstacles]] tables" % path)
+    for k, o in enumerate(obs):
+        w = "%s: obstacles[%d]" % (path, k)
+        _known(w, o, {"body", "radius_m"})
+        cfg.obstacle_bodies.append((_str(w + ".body", o.get("body")), _num(w + ".radius_m", o.get("radius_m"), 0.001, 10)))
+    return cfg
+
+
+def _load_section(cfg, ld, path):
+    if not isinstance(ld, dict):
+        raise PackConfigError("%s: load: missing [load] with body = NAME or corners = [N0, N1, N2]" % path)
+    _known("%s: load" % path, ld, {"body", "node_offsets_m", "corners"})
+    if ("body" in ld) == ("corners" in ld):
+        raise PackConfigError("%s: load: give exactly one of body or corners" % path)
+    if "body" in ld:
+        cfg.load_body = _str("%s: load.body" % path, ld["body"])
+        off = ld.get("node_offsets_m")
+        if off is None:
+            cfg.node_offsets = default_node_offsets(cfg.preset)
+        else:
+            if not (isinstance(off, list) and len(off) == 3):
+                raise PackConfigError("%s: load.node_offsets_m: expected 3 [x, y, z] offsets" % path)
+            cfg.node_offsets = [tuple(_num("%s: load.node_offsets_m[%d]" % (path, j), c) for c in o)
+                                if isinstance(o, list) and len(o) == 3 else
+                                _fail("%s: load.node_offsets_m[%d]: expected [x, y, z]" % (path, j))
+                                for j, o in enumerate(off)]
+    else:
+        c = ld["corners"]
+        if not (isinstance(c, list) and len(c) == 3):
+            raise PackConfigError("%s: load.corners: expected 3 body names (nodes 0, 1, 2)" % path)
+        cfg.corner_bodies = [_str("%s: load.corners[%d]" % (path, j), n) for j, n in enumerate(c)]
+
+
+def _fail(msg):
+    raise PackConfigError(msg)
+
+
+def _robots_section(cfg, robots, path):
+    if not isinstance(robots, list) or len(robots) != algo_params.N_AGENTS:
+        raise PackConfigError("%s: robots: expected %d [[robots]] tables, got %s"
+                              % (path, algo_params.N_AGENTS, len(robots) if isinstance(robots, list) else 0))
+    seen = set()
+    for k, r in enumerate(robots):
+        w = "%s: robots[%d]" % (path, k)
+        _known(w, r, {"id", "body", "address", "port"})
+        rid = r.get("id")
+        if isinstance(rid, bool) or not isinstance(rid, int) or not 0 <= rid < algo_params.N_AGENTS:
+            raise PackConfigError("%s.id: expected an integer 0..5, got %r" % (w, rid))
+        if rid in seen:
+            raise PackConfigError("%s.id: robot %d appears twice" % (w, rid))
+        seen.add(rid)
+        port = r.get("port", 5800)
+        if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+            raise PackConfigError("%s.port: expected a UDP port 1..65535, got %r" % (w, port))
+        cfg.robots.append(Robot(rid, _str(w + ".body", r.get("body")),
+                                _str(w + ".address", r.get("address", "pack-%d.local" % rid)), port))
+    cfg.robots.sort(key=lambda r: r.id)
+
+
+def load(path):
+    p = pathlib.Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise PackConfigError("%s: cannot read (%s)" % (p, e.strerror)) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise PackConfigError("%s: not valid TOML: %s" % (p, e)) from None
+    return parse(doc, p)

@@ -1,0 +1,293 @@
+"""The mocap relay: each mocap frame -> the pack's state -> each robot's OWN measurement (the one
+sensing function, shared_algo.sensing.sense) -> a signed wire packet to that robot. In offboard
+mode (the paper's lab setup) the relay runs six independent shared_algo controllers, each fed
+only its own robot's measurement, and sends velocity commands instead.
+
+Safety: a robot whose rigid body loses tracking gets a stop; when the load loses tracking, when
+frames stop for frame_timeout_ms, or when the load tilts past tilt_stop_deg, every robot gets a
+stop (robots also halt by themselves after their own 250 ms without a valid packet). Stops are
+latched in the robots until `pack start`.
+"""
+
+import math
+import socket
+import time
+
+from shared_algo import wire
+from shared_algo.controller import make_controller
+from shared_algo.params import N_AGENTS
+from shared_algo.sensing import Measurement, PackState, sense
+
+
+def yaw_of(q):
+    """Heading [rad] of a Z-up quaternion (qx, qy, qz, qw): rotation about z of the body x axis."""
+    qx, qy, qz, qw = q
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def rotate(q, v):
+    """The vector v rotated by the unit quaternion q = (qx, qy, qz, qw)."""
+    qx, qy, qz, qw = q
+    vx, vy, vz = v
+    # v' = v + 2 w (u x v) + 2 u x (u x v), u = (qx, qy, qz)
+    cx = qy * vz - qz * vy
+    cy = qz * vx - qx * vz
+    cz = qx * vy - qy * vx
+    return (vx + 2.0 * (qw * cx + qy * cz - qz * cy),
+            vy + 2.0 * (qw * cy + qz * cx - qx * cz),
+            vz + 2.0 * (qw * cz + qx * cy - qy * cx))
+
+
+class RobotLink:
+    """What the relay knows of one robot: address, packets sent, its last telemetry."""
+
+    def __init__(self, robot, addr):
+        self.id = robot.id
+        self.body = robot.body
+        self.addr = addr
+        self.sent = 0
+        self.stops = 0
+        self.telemetry = None
+        self.telemetry_at = None
+        self.sent_times = []  # send times in the last status window [s]
+        self.stopped_for = None  # why this robot was sent a stop, while it lasts
+
+
+class Relay:
+    """One pack's relay. `send(data, addr)` and `now()` are injectable for tests."""
+
+    def __init__(self, cfg, key, sock=None, now=time.monotonic, resolve=socket.gethostbyname, recorder=None):
+        self.cfg = cfg
+        self.now = now
+        self.sock = sock
+        self.recorder = recorder
+        self.links = [RobotLink(r, (resolve(r.host), r.port)) for r in cfg.robots]
+        self.tx = wire.Sender(key, wire.HOST, seq0=int(time.time() * 1000) & 0x3FFFFFFF)
+        self.rx = wire.Receiver(key, wire.HOST)
+        self.params = cfg.controller_params()
+        self.radius = self.params["agent_radius"]
+        self.state = PackState()
+        if cfg.goal is not None:
+            self.state.goal_x, self.state.goal_y = cfg.goal
+        self.goal_set = cfg.goal is not None
+        self.meas = [Measurement() for _ in range(N_AGENTS)]
+        self.controllers = ([make_controller(cfg.controller, i, self.params) for i in range(N_AGENTS)]
+                            if cfg.mode == "offboard" else None)
+        self.frames = 0
+        self.frame_times = []
+        self.last_frame_at = None
+        self.latencies = []  # frame received -> last packet sent [s]
+        self.pack_stop = None  # reason the whole pack was stopped (latched until restart)
+        self.tilt_deg = None
+        self._cmd = 0
+        self.warnings = []
+
+    # ---- the pack's state from one frame -------------------------------------------------
+    def estimate(self, snap):
+        """Fill self.state from a Snapshot; returns (agents_ok [6], load_ok, problem or None)."""
+        st = self.state
+        bodies = snap.bodies
+        agents_ok = [False] * N_AGENTS
+        for i, link in enumerate(self.links):
+            b = bodies.get(link.body)
+            if b is not None and b.tracking_valid:
+                st.ax[i], st.ay[i] = b.position[0], b.position[1]
+                st.heading[i] = yaw_of(b.quaternion)
+                agents_ok[i] = True
+        load_ok = True
+        if self.cfg.load_body is not None:
+            b = bodies.get(self.cfg.load_body)
+            if b is None or not b.tracking_valid:
+                load_ok = False
+            else:
+                for j, off in enumerate(self.cfg.node_offsets):
+                    dx, dy, dz = rotate(b.quaternion, off)
+                    st.nx[j] = b.position[0] + dx
+                    st.ny[j] = b.position[1] + dy
+                    st.nz[j] = b.position[2] + dz
+        else:
+            for j, name in enumerate(self.cfg.corner_bodies):
+                b = bodies.get(name)
+                if b is None or not b.tracking_valid:
+                    load_ok = False
+                    break
+                st.nx[j], st.ny[j], st.nz[j] = b.position
+        discs = []
+        for name, r in self.cfg.obstacle_bodies:
+            b = bodies.get(name)
+            if b is not None and b.tracking_valid:
+                discs.append((b.position[0], b.position[1], r))
+        st.discs = discs
+        st.t = snap.time_s
+        if load_ok:
+            self.tilt_deg = _tilt_deg(st)
+            if not self.goal_set:  # hold: the goal is where the load first was
+                st.goal_x = (st.nx[0] + st.nx[1] + st.nx[2]) / 3.0
+                st.goal_y = (st.ny[0] + st.ny[1] + st.ny[2]) / 3.0
+                self.goal_set = True
+        return agents_ok, load_ok
+
+    # ---- one frame in, packets out --------------------------------------------------------
+    def on_snapshot(self, snap):
+        """Handle one mocap snapshot: estimate, check safety, send each robot its packet."""
+        self.frames += 1
+        now = self.now()
+        self.last_frame_at = now
+        self.frame_times.append(now)
+        agents_ok, load_ok = self.estimate(snap)
+        if self.recorder is not None:
+            self.recorder.mocap(snap)
+        if not load_ok:
+            self.stop_pack("the load lost tracking")
+        elif self.tilt_deg > self.cfg.tilt_stop_deg:
+            self.stop_pack("load tilt %.1f deg is past the %.1f deg limit" % (self.tilt_deg, self.cfg.tilt_stop_deg))
+        if self.pack_stop is None:
+            period = 1.0 / self.cfg.rate_hz
+            for i, link in enumerate(self.links):
+                if not agents_ok[i]:
+                    if link.stopped_for is None:
+                        self.stop_robot(link, "its rigid body %r lost tracking" % link.body)
+                    continue
+                link.stopped_for = None
+                if link.sent_times and now - link.sent_times[-1] < 0.999 * period:
+                    continue
+                m = sense(self.state, i, self.cfg.sensor_range_m, self.radius, self.meas[i])
+                if self.controllers is None:
+                    pkt = self.tx.measurement(link.id, m)
+                else:
+                    vx, vy = self.controllers[i].step(m)
+                    pkt = self.tx.velocity(link.id, vx, vy, 0.0, m.heading)
+                self._send(link, pkt)
+                link.sent += 1
+                link.sent_times.append(now)
+        self.latencies.append(self.now() - snap.received_s)
+
+    def on_silence(self):
+        """Call when no frame came: after frame_timeout_ms every robot gets a stop."""
+        if self.last_frame_at is None:
+            return
+        if (self.now() - self.last_frame_at) * 1000.0 > self.cfg.frame_timeout_ms and self.pack_stop is None:
+            self.stop_pack("no mocap frame for %.0f ms" % self.cfg.frame_timeout_ms)
+
+    def stop_robot(self, link, why):
+        link.stopped_for = why
+        link.stops += 1
+        self._cmd += 1
+        self._send(link, self.tx.command(link.id, self._cmd, wire.STOP))
+        self.warnings.append("robot %d stopped: %s" % (link.id, why))
+
+    def stop_pack(self, why):
+        if self.pack_stop is None:
+            self.pack_stop = why
+            self.warnings.append("pack stopped: " + why)
+        for link in self.links:
+            self._cmd += 1
+            self._send(link, self.tx.command(link.id, self._cmd, wire.STOP))
+            link.stops += 1
+
+    def _send(self, link, pkt):
+        data = bytes(pkt)
+        if self.sock is not None:
+            try:
+                self.sock.sendto(data, link.addr)
+            except OSError as e:
+                self.warnings.append("robot %d: send to %s:%d failed: %s" % (link.id, link.addr[0], link.addr[1], e))
+        if self.recorder is not None:
+            self.recorder.packet(link.id, data)
+
+    # ---- telemetry back -----------------------------------------------------------------
+    def on_datagram(self, data):
+        """A datagram from a robot: telemetry is kept per robot; anything bad is counted."""
+        kind, x = self.rx.decode(data)
+        if kind == wire.TELEMETRY:
+            sender = self.rx.sender
+            for link in self.links:
+                if link.id == sender:
+                    link.telemetry = x
+                    link.telemetry_at = self.now()
+            if self.recorder is not None:
+                self.recorder.telemetry(sender, x)
+
+    def drain(self):
+        if self.sock is None:
+            return
+        while True:
+            try:
+                data = self.sock.recv(512)
+            except (BlockingIOError, socket.timeout):
+                return
+            except OSError:
+                return
+            self.on_datagram(data)
+
+    # ---- health ---------------------------------------------------------------------------
+    def status(self, window_s=1.0):
+        """Per-robot packet rate and telemetry age, mocap rate and latency; with warnings
+        (like Crazyswarm2) when a rate is below its bound."""
+        now = self.now()
+        cut = now - window_s
+        self.frame_times = [t for t in self.frame_times if t >= cut]
+        mocap_hz = len(self.frame_times) / window_s
+        lat = sorted(self.latencies[-1000:])
+        out = {"mocap_hz": mocap_hz, "frames": self.frames,
+               "latency_ms_p50": 1000 * lat[len(lat) // 2] if lat else None,
+               "latency_ms_p99": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
+               "tilt_deg": self.tilt_deg, "pack_stop": self.pack_stop, "robots": [], "warnings": []}
+        if self.frames and mocap_hz < self.cfg.min_mocap_hz:
+            out["warnings"].append("mocap rate %.0f Hz is below %.0f Hz" % (mocap_hz, self.cfg.min_mocap_hz))
+        for link in self.links:
+            link.sent_times = [t for t in link.sent_times if t >= cut]
+            hz = len(link.sent_times) / window_s
+            age = None if link.telemetry_at is None else now - link.telemetry_at
+            out["robots"].append({"id": link.id, "packet_hz": hz, "sent": link.sent, "stops": link.stops,
+                                  "telemetry_age_s": age, "stopped_for": link.stopped_for})
+            if self.pack_stop is None and link.stopped_for is None and self.frames and hz < self.cfg.min_packet_hz:
+                out["warnings"].append("robot %d: packet rate %.0f Hz is below %.0f Hz"
+                                       % (link.id, hz, self.cfg.min_packet_hz))
+        return out
+
+
+def status_line(s):
+    """One line for the terminal."""
+    parts = ["mocap %3.0f Hz" % s["mocap_hz"]]
+    if s["latency_ms_p99"] is not None:
+        parts.append("relay p50/p99 %.2f/%.2f ms" % (s["latency_ms_p50"], s["latency_ms_p99"]))
+    if s["tilt_deg"] is not None:
+        parts.append("tilt %.1f deg" % s["tilt_deg"])
+    for r in s["robots"]:
+        age = "-" if r["telemetry_age_s"] is None else "%.1fs" % r["telemetry_age_s"]
+        parts.append("r%d %2.0fHz tel %s" % (r["id"], r["packet_hz"], age))
+    line = " | ".join(parts)
+    if s["pack_stop"]:
+        line += " | STOPPED: " + s["pack_stop"]
+    for w in s["warnings"]:
+        line += " | WARNING: " + w
+    return line
+
+
+def _tilt_deg(st):
+    ux, uy, uz = st.nx[1] - st.nx[0], st.ny[1] - st.ny[0], st.nz[1] - st.nz[0]
+    vx, vy, vz = st.nx[2] - st.nx[0], st.ny[2] - st.ny[0], st.nz[2] - st.nz[0]
+    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return math.degrees(math.acos(min(1.0, abs(nz) / n))) if n > 0 else 90.0
+
+
+def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_poll_s=0.01):
+    """The relay's loop: poll the source, handle frames, drain telemetry, print the status
+    line. Ends after duration_s (None: until KeyboardInterrupt); stops every robot on exit."""
+    t_end = None if duration_s is None else relay.now() + duration_s
+    next_status = relay.now() + status_every_s
+    try:
+        while t_end is None or relay.now() < t_end:
+            snap = source.poll(max_poll_s)
+            if snap is not None:
+                relay.on_snapshot(snap)
+            else:
+                relay.on_silence()
+            relay.drain()
+            if relay.now() >= next_status:
+                print_fn(status_line(relay.status(status_every_s)))
+                next_status += status_every_s
+    finally:
+        relay.stop_pack("relay ended")
