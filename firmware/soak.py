@@ -84,8 +84,8 @@ class FirmwareProcess:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(1.0)
-        self.tx = wire.Sender(key, wire.HOST)
-        self.rx = wire.Receiver(key, wire.HOST)
+        self.tx = wire.Sender(key, wire.HOST_TEST)
+        self.rx = wire.Receiver(key, wire.HOST_TEST)
         self.rid = self.cfg.get("id", 0) if isinstance(self.cfg.get("id"), int) else 0
         self._cmd = 0
         try:

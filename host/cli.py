@@ -179,7 +179,7 @@ def do_hil(args):
 
     old_term = signal.signal(signal.SIGTERM, terminated)
     try:
-        summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s, clock=args.clock,
+        summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s, clock=args.clock, world=args.world,
                                      link=link, telemetry_hz=args.telemetry_hz,
                                      reply_timeout_s=args.reply_timeout_s)
     except hil.HilError as e:
@@ -244,6 +244,9 @@ def add_hil(p):
                    help="realtime: the robots' telemetry rate, (0, 100] (default 100)")
     p.add_argument("--reply-timeout-s", type=float, default=2.0,
                    help="a robot silent this long is an error and every robot is killed (default 2)")
+    p.add_argument("--world", choices=("direct", "motive"), default="direct",
+                   help="direct: sim state -> sensing in process; motive: sim -> fake Motive (NatNet 4.1) -> "
+                        "the relay -> robots, as in the lab (lockstep only)")
     p.add_argument("--compare", action="store_true", help="also run the pure simulation and report the deviation")
     p.add_argument("--json", default="out/hil.json")
 
@@ -289,11 +292,59 @@ def add_relay(p):
     p.add_argument("--bind", default="0.0.0.0", help="local address for the robots' telemetry")
 
 
+# ---- fake-motive --------------------------------------------------------------------------
+def do_fake_motive(args):
+    from host import natnet
+    from sim_harness import fake_motive, motive_world, runner
+    sc = _scenario(args.scenario)
+    try:
+        version = natnet.natnet_version(args.natnet)
+    except natnet.NatNetError as e:
+        raise PackError("--natnet: %s" % e) from None
+    run = runner.run(sc)
+    try:
+        fake = fake_motive.FakeMotive(motive_world.trace_bodies_fn(run), version=version, rate_hz=args.rate_hz,
+                                      command_port=args.command_port, data_port=args.data_port,
+                                      multicast=args.multicast, interface=args.interface)
+    except OSError as e:
+        raise PackError("cannot open sockets on %s (command %d, data %d): %s"
+                        % (args.interface, args.command_port, args.data_port, e)) from None
+    where = "multicast %s:%d" % (fake.multicast_group, fake.data_port) if args.multicast else "unicast"
+    print("fake-motive: %s (%d ticks simulated), NatNet %d.%d, %g Hz, command %s:%d, frames by %s, for %g s"
+          % (sc.name, len(run.trace.t), version[0], version[1], args.rate_hz, args.interface,
+             fake.command_port, where, args.duration_s), flush=True)
+    obstacles = ", obstacle0..obstacle%d (discs)" % (len(sc.discs) - 1) if sc.discs else ""
+    print("  bodies: robot0..robot5, corner0..corner2 (load nodes)%s%s"
+          % (obstacles, "; polygons are not streamed" if sc.polygons else ""), flush=True)
+    try:
+        fake.serve_for(args.duration_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fake.stop()
+    print("fake-motive: %(frames_sent)d frames sent, %(commands)d commands" % fake.stats())
+    return 0
+
+
+def add_fake_motive(p):
+    p.add_argument("--scenario", default="obstacle-course", help="the simulated world to serve")
+    p.add_argument("--natnet", default="4.1", help="NatNet version: 3.0, 3.1, 4.0, 4.1 or 4.2")
+    p.add_argument("--rate-hz", type=float, default=120.0)
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--multicast", dest="multicast", action="store_true", default=True)
+    m.add_argument("--unicast", dest="multicast", action="store_false")
+    p.add_argument("--command-port", type=int, default=1510)
+    p.add_argument("--data-port", type=int, default=1511)
+    p.add_argument("--interface", default="127.0.0.1")
+    p.add_argument("--duration-s", type=float, default=600.0)
+
+
 COMMANDS = {
     "sim": (do_sim, add_sim, "simulate one scenario: trajectory CSV, figure and summary"),
     "scenarios": (do_scenarios, add_scenarios, "list the built-in scenarios"),
     "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
     "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
+    "fake-motive": (do_fake_motive, add_fake_motive, "serve a simulated scenario over NatNet, as Motive does"),
     "relay": (do_relay, add_relay, "the mocap relay: each robot gets only its own measurement"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }

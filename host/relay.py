@@ -49,6 +49,7 @@ class RobotLink:
         self.stops = 0
         self.telemetry = None
         self.telemetry_at = None
+        self.telemetry_count = 0
         self.sent_times = []  # send times in the last status window [s]
         self.stopped_for = None  # why this robot was sent a stop, while it lasts
 
@@ -205,6 +206,7 @@ class Relay:
                 if link.id == sender:
                     link.telemetry = x
                     link.telemetry_at = self.now()
+                    link.telemetry_count += 1
             if self.recorder is not None:
                 self.recorder.telemetry(sender, x)
 

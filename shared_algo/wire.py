@@ -47,7 +47,11 @@ except ImportError:
 VERSION = const(1)
 KEY_LEN = const(32)
 BROADCAST = const(255)
-HOST = const(240)  # sender id of the relay / host tools; robots are 0..N_AGENTS-1
+HOST = const(240)  # sender id of the relay; robots are 0..N_AGENTS-1
+# Every host tool signs with its own id, so each has its own sequence stream at the robot: two
+# tools sharing an id would make the robot reject the one whose numbers are behind as stale.
+HOST_CLI = const(241)   # pack arm / start / stop / estop ...
+HOST_TEST = const(242)  # test harnesses (host-in-the-loop, soak)
 TAG_LEN = const(16)
 MAX_PACKET = const(256)  # longer datagrams are 'long' unread; the largest valid one is 133
 WINDOW = const(32)  # replay window [sequence numbers]

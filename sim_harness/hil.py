@@ -174,7 +174,7 @@ class Session:
         self._last_heard = [0.0] * N_AGENTS
         self._tel_wall = [0.0] * N_AGENTS  # monotonic time of the newest telemetry taken in
         self._cmd = 0
-        self._bcast = wire.Sender(key, wire.HOST, int(time.time() * 1000) & 0xFFFFFFFF)
+        self._bcast = wire.Sender(key, wire.HOST_TEST, int(time.time() * 1000) & 0xFFFFFFFF)
         # realtime motion: world velocity from the newest telemetry, and its integral this tick
         self.vel = [(0.0, 0.0)] * N_AGENTS
         self._acc = [[0.0, 0.0] for _ in range(N_AGENTS)]
@@ -385,11 +385,19 @@ class Session:
 
 # -- the run ------------------------------------------------------------------------------------
 def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0, on_tick=None,
-            clock="lockstep", link=None, telemetry_hz=100.0):
+            clock="lockstep", link=None, telemetry_hz=100.0, world="direct"):
     """Run scenario `sc` host-in-the-loop; returns (summary dict, Trace).
     clock: "lockstep" or "realtime"; link: the link model (realtime only, see the module
     docstring); telemetry_hz: the robots' telemetry rate in real time (lockstep answers every
-    setpoint); on_tick(t, pack, session) after every tick."""
+    setpoint); on_tick(t, pack, session) after every tick.
+    world: "direct" (the simulator's state goes straight to the one sensing function) or
+    "motive" (lockstep only: the simulator's bodies are served by a fake Motive over real
+    NatNet, and the relay - NatNet client, state estimate, sensing, wire - talks to the robots,
+    exactly as in the lab)."""
+    if world not in ("direct", "motive"):
+        raise HilError("world must be direct or motive, not %r" % world)
+    if world == "motive" and clock != "lockstep":
+        raise HilError("world=motive runs in lockstep only")
     if mode not in MODES:
         raise HilError("mode must be onboard or offboard, not %r" % mode)
     if clock not in CLOCKS:
@@ -434,7 +442,9 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         metrics.observe(0.0, tilt, pack, 1.0)
         trace.add(0.0, tilt, pack)
         step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps)
-        if clock == "lockstep":
+        if world == "motive":
+            _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps)
+        elif clock == "lockstep":
             _run_lockstep(*step_args)
         else:
             timing = _run_realtime(*step_args)
@@ -459,7 +469,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         per_robot.append(d)
     summary = {
         "scenario": sc.name, "success": s["success"], "failures": s["failures"], "robots": N_AGENTS,
-        "interpreter": interp, "mode": mode, "clock": clock,
+        "interpreter": interp, "mode": mode, "clock": clock, "world": world,
         "settle_s": s["first_below_2deg_s"], "stays_below_s": s["settle_s"],
         "final_tilt_deg": s["final_tilt_deg"], "goal_error_m": s["goal_error_m"],
         "max_residual_m": s["max_residual_m"], "compression_violations": s["compression_violations"],
@@ -518,6 +528,93 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
         ses.t = t
         if on_tick is not None:
             on_tick(t, pack, ses)
+
+
+def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps):
+    # sim -> fake Motive (NatNet 4.1, unicast) -> NatNetSource -> Relay -> UDP -> robots ->
+    # telemetry -> relay socket -> wheel speeds -> sim
+    from host.mocap import MocapError, NatNetSource
+    from host.relay import Relay
+    from sim_harness import motive_world
+    from sim_harness.fake_motive import FakeMotive
+    try:
+        cfg = motive_world.relay_config(sc, [r.port for r in ses.robots], mode=mode, goal=goal)
+    except ValueError as e:
+        raise HilError(str(e)) from None
+    current = [motive_world.pack_bodies(sc, pack, headings)]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    wheels = omni.Omni()
+    new_ax = [0.0] * N_AGENTS
+    new_ay = [0.0] * N_AGENTS
+    try:
+        relay = Relay(cfg, ses.key, sock=sock)
+        with FakeMotive(lambda t: current[0], version=(4, 1), rate_hz=sc.rate_hz, command_port=0,
+                        data_port=0, multicast=False, stream=False) as fake:
+            source = NatNetSource(server_ip="127.0.0.1", command_port=fake.command_port, up_axis="y",
+                                  multicast=False)
+            try:
+                source.open()
+            except MocapError as e:
+                raise HilError("relay could not connect to fake Motive: %s" % e) from None
+            try:
+                for step in range(1, n_steps + 1):
+                    t = step * dt
+                    ses.check_alive()
+                    current[0] = motive_world.pack_bodies(sc, pack, headings)
+                    fake.send_frame(step)
+                    snap = _next_snapshot(source, fake.first_frame_number + step, ses.reply_timeout_s)
+                    if snap is None:
+                        raise HilError("the relay did not receive frame %d from fake Motive" % step)
+                    before = [ln.telemetry_count for ln in relay.links]
+                    relay.on_snapshot(snap)
+                    if relay.pack_stop is not None:
+                        raise HilError("the relay stopped the pack: %s" % relay.pack_stop)
+                    _await_telemetry(relay, sock, before, ses.reply_timeout_s, step)
+                    for i, ln in enumerate(relay.links):
+                        tel = ln.telemetry
+                        ses.answered[i] += 1
+                        ses.sent[i] = ln.sent
+                        ses.last_tel[i] = tel
+                        bx, by, _wz = wheels.forward(tel["wheels"])
+                        vx, vy = omni.body_to_world(bx, by, headings[i])
+                        new_ax[i] = pack.ax[i] + vx * dt
+                        new_ay[i] = pack.ay[i] + vy * dt
+                    frac = pack.move_agents(new_ax, new_ay)
+                    tilt = pack.tilt_deg()
+                    metrics.observe(t, tilt, pack, frac)
+                    trace.add(t, tilt, pack)
+                    ses.t = t
+                    if on_tick is not None:
+                        on_tick(t, pack, ses)
+            finally:
+                source.close()
+    finally:
+        sock.close()
+
+
+def _next_snapshot(source, frame_number, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        snap = source.poll(0.05)
+        if snap is not None and snap.frame_number >= frame_number:
+            return snap
+    return None
+
+
+def _await_telemetry(relay, sock, before, timeout_s, step):
+    deadline = time.monotonic() + timeout_s
+    while any(ln.telemetry_count <= b for ln, b in zip(relay.links, before)):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            late = [ln.id for ln, b in zip(relay.links, before) if ln.telemetry_count <= b]
+            raise HilError("robots %s did not answer the relay at tick %d" % (late, step))
+        sock.settimeout(left)
+        try:
+            data = sock.recv(512)
+        except socket.timeout:
+            continue
+        relay.on_datagram(data)
 
 
 def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps):

@@ -34,3 +34,24 @@ def test_cli_hil_writes_report(tmp_path, capsys):
         assert k in rep
     assert rep["max_deviation_from_sim_m"] < 1e-3
     assert "robot 5: sent 150, answered 150" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("mode", ["onboard", "offboard"])
+def test_world_through_fake_motive_and_relay_agrees_with_direct(mode):
+    # sim -> fake Motive over real NatNet -> NatNet client -> relay -> UDP -> six robots
+    sc = scenario.load("obstacle-course")
+    sc.duration_s = 6.0
+    sc.polygons = []  # mocap streams rigid bodies: the disc obstacles
+    direct, tr_direct = hil.run_hil(sc, mode=mode)
+    motive, tr_motive = hil.run_hil(sc, mode=mode, world="motive")
+    assert motive["world"] == "motive"
+    assert motive["failures"] == direct["failures"] == ["goal_not_reached"]  # 6 s: still on its way
+    assert motive["settle_s"] == direct["settle_s"] < 2.0
+    assert hil.max_deviation_m(tr_direct, tr_motive) < 1e-4  # float32 poses on the wire, no more
+    for r in motive["per_robot"]:
+        assert r["sent"] == r["answered"] == 300 and r["rejected"] == 0 and r["missed"] == 0, r
+
+
+def test_world_motive_refuses_polygons():
+    with pytest.raises(hil.HilError, match="polygon obstacles"):
+        hil.run_hil(scenario.load("narrow-passage"), world="motive", horizon_s=0.1)
