@@ -6,6 +6,8 @@ import json
 import pathlib
 import sys
 
+from host import fleet
+
 
 class PackError(Exception):
     """A user-facing failure of a command; its message is one line."""
@@ -275,12 +277,23 @@ def do_relay(args):
     except mocap.MocapError as e:
         sock.close()
         raise PackError(str(e)) from None
-    print("relay: %s mode, %s controller, %d robots, mocap %s" % (cfg.mode, cfg.controller, len(r.links), cfg.source))
+    port = sock.getsockname()[1]
+    advert = None
+    if not args.no_advertise:  # so other host tools can find the relay (DNS-SD)
+        from host.fleet import mdns
+        try:
+            advert = mdns.register_relay(port, interfaces=None if args.bind == "0.0.0.0" else [args.bind])
+        except Exception as e:  # noqa: BLE001  (no network for mDNS: the relay still runs)
+            print("relay: not advertised over mDNS: %s" % e)
+    print("relay: %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d"
+          % (cfg.mode, cfg.controller, len(r.links), cfg.source, port))
     try:
         relay.run(r, source, duration_s=args.duration_s)
     finally:
         source.close()
         sock.close()
+        if advert is not None:
+            advert.close()
     print(relay.status_line(r.status()))
     return 0
 
@@ -290,6 +303,7 @@ def add_relay(p):
     p.add_argument("--offboard", action="store_true", help="run the six controllers here, send velocities")
     p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
     p.add_argument("--bind", default="0.0.0.0", help="local address for the robots' telemetry")
+    p.add_argument("--no-advertise", action="store_true", help="do not advertise the relay over mDNS (DNS-SD)")
 
 
 # ---- fake-motive --------------------------------------------------------------------------
@@ -346,6 +360,16 @@ COMMANDS = {
     "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
     "fake-motive": (do_fake_motive, add_fake_motive, "serve a simulated scenario over NatNet, as Motive does"),
     "relay": (do_relay, add_relay, "the mocap relay: each robot gets only its own measurement"),
+    "provision": fleet.COMMANDS["provision"],
+    "flash": fleet.COMMANDS["flash"],
+    "deploy": fleet.COMMANDS["deploy"],
+    "discover": fleet.COMMANDS["discover"],
+    "arm": fleet.COMMANDS["arm"],
+    "start": fleet.COMMANDS["start"],
+    "stop": fleet.COMMANDS["stop"],
+    "estop": fleet.COMMANDS["estop"],
+    "clear-estop": fleet.COMMANDS["clear-estop"],
+    "monitor": fleet.COMMANDS["monitor"],
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
 

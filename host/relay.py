@@ -63,7 +63,7 @@ class Relay:
         self.sock = sock
         self.recorder = recorder
         self.links = [RobotLink(r, (resolve(r.host), r.port)) for r in cfg.robots]
-        self.tx = wire.Sender(key, wire.HOST, seq0=int(time.time() * 1000) & 0x3FFFFFFF)
+        self.tx = wire.Sender(key, wire.HOST, seq0=int(time.time() * 1000) & 0xFFFFFFFF)  # newer on every start, mod 2^32
         self.rx = wire.Receiver(key, wire.HOST)
         self.params = cfg.controller_params()
         self.radius = self.params["agent_radius"]
@@ -277,7 +277,8 @@ def _tilt_deg(st):
 
 def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_poll_s=0.01):
     """The relay's loop: poll the source, handle frames, drain telemetry, print the status
-    line. Ends after duration_s (None: until KeyboardInterrupt); stops every robot on exit."""
+    line (and give it to the recorder, if any). Ends after duration_s (None: until
+    KeyboardInterrupt) or when a finite source says it has `finished`; stops every robot on exit."""
     t_end = None if duration_s is None else relay.now() + duration_s
     next_status = relay.now() + status_every_s
     try:
@@ -285,11 +286,18 @@ def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_
             snap = source.poll(max_poll_s)
             if snap is not None:
                 relay.on_snapshot(snap)
+            elif getattr(source, "finished", False):  # a finite source (a replay) has ended
+                break
             else:
                 relay.on_silence()
             relay.drain()
+            if relay.recorder is not None and hasattr(relay.recorder, "flush"):
+                relay.recorder.flush()  # encode and write the recording off the latency path
             if relay.now() >= next_status:
-                print_fn(status_line(relay.status(status_every_s)))
+                s = relay.status(status_every_s)
+                if relay.recorder is not None:
+                    relay.recorder.status(s)
+                print_fn(status_line(s))
                 next_status += status_every_s
     finally:
         relay.stop_pack("relay ended")

@@ -1,0 +1,103 @@
+"""`pack arm | start | stop | estop | clear-estop [--robot N]`: pack commands, signed with the
+pack key, to every known robot at once (or the --robot ones), acknowledged and retried.
+
+estop goes to each robot's address, and to the pack's broadcast address if the pack file has one
+(`broadcast = "192.168.4.255"`), resent every 10 ms to the robots that have not answered, and
+reports which acknowledged within 100 ms. A robot that never answers is an error: make sure it
+is stopped by hand.
+"""
+from host.fleet import home, known
+from host.fleet.errors import FleetError
+from host.fleet.link import Link
+
+ESTOP_WITHIN_MS = 100.0  # the acknowledgement budget of an e-stop
+# name -> (wire op, resend interval [s], deadline [s])
+OPS = {"arm": ("ARM", 0.1, 1.0), "start": ("START", 0.1, 1.0), "stop": ("STOP", 0.05, 1.0),
+       "estop": ("ESTOP", 0.01, 1.0), "clear-estop": ("CLEAR_ESTOP", 0.1, 1.0)}
+WHY_REFUSED = {"arm": "(in estop: clear-estop first; or a bad config: pack monitor)",
+               "start": "(arm it first; or in estop, or a bad config)",
+               "clear-estop": "(a bad config: pack monitor)", "stop": "", "estop": ""}
+
+
+def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=print):
+    from shared_algo import wire
+    op_name, resend_s, deadline = OPS[name]
+    pack, robots, missing = known.known(pack_path, only)
+    key = home.load_key()
+    if not robots and not pack.broadcast:
+        raise FleetError("no robot address known (ids %s)" % (" ".join(
+            map(str, missing))), hint="add address = \"host\" to each [[robot]] of the pack "
+            "file, or run `pack discover`")
+    broadcast = pack.broadcast if only is None else None  # it reaches every robot
+    targets = dict(robots)
+    if broadcast:
+        targets.update((rid, None) for rid in missing)  # they may answer the broadcast
+    with Link(key, bind) as ln:
+        acks = ln.command(targets, getattr(wire, op_name), deadline_s=deadline_s or deadline,
+                          resend_s=resend_s, broadcast=broadcast)
+    heard = [rid for rid in missing if broadcast and acks[rid].result is not None]
+    missing = [rid for rid in missing if rid not in heard]
+    for rid in missing:
+        acks.pop(rid, None)
+    out("%s: %d robot%s, to each address%s" % (
+        name, len(robots), "" if len(robots) == 1 else "s",
+        " and broadcast %s:%d" % broadcast if broadcast else ""))
+    bad = []
+    for rid in sorted(acks):
+        a = acks[rid]
+        where = "%s:%d" % robots[rid] if rid in robots else "(broadcast only)"
+        if a.result is None:
+            state = "NO ACK after %d sends" % a.sends
+            bad.append(rid)
+        else:
+            state = "%-8s %7.2f ms%s" % (a.result, a.ms, "" if a.sends == 1 else
+                                         " (%d sends)" % a.sends)
+            if a.result != "ok":
+                state += "  " + WHY_REFUSED[name]
+        out("  robot %d  %-21s %s" % (rid, where, state))
+    for rid in missing:
+        out("  robot %d  no address known: NOT SENT%s" % (
+            rid, " (and no answer to the broadcast)" if broadcast else ""))
+    if name == "estop":
+        late = [r for r in acks if acks[r].result is not None and acks[r].ms > ESTOP_WITHIN_MS]
+        ok = [r for r in acks if acks[r].result is not None and acks[r].ms <= ESTOP_WITHIN_MS]
+        if ok:
+            out("acknowledged within %.0f ms: %s (slowest %.2f ms)" % (
+                ESTOP_WITHIN_MS, " ".join(map(str, sorted(ok))), max(acks[r].ms for r in ok)))
+        if late:
+            out("acknowledged late: %s" % " ".join(
+                "%d (%.0f ms)" % (r, acks[r].ms) for r in sorted(late)))
+        if bad or missing:
+            raise FleetError("robot%s %s did not acknowledge: stop %s by hand (power switch)"
+                             % ("" if len(bad + missing) == 1 else "s",
+                                " ".join(map(str, sorted(bad + missing))),
+                                "it" if len(bad + missing) == 1 else "them"))
+    elif bad:
+        raise FleetError("no acknowledgement from robot %s" % " ".join(map(str, bad)),
+                         hint="is it on and on the network? `pack discover`")
+    elif missing:
+        raise FleetError("not sent to robot %s: no address known" % " ".join(map(str, missing)),
+                         hint="add address = \"host\" to its [[robot]], or run `pack discover`")
+    refused = [r for r in acks if acks[r].result not in (None, "ok")]
+    if refused:
+        raise FleetError("refused by robot %s" % " ".join(map(str, sorted(refused))))
+    return acks
+
+
+def add_command(p):
+    p.add_argument("--robot", type=int, action="append",
+                   help="only this robot id (repeat for more; default: every robot of the pack)")
+    p.add_argument("--pack", help="pack file (default: the provisioned one in the pack home)")
+
+
+def handler(name):
+    def do(args):
+        send(name, args.pack, args.robot)
+        return 0
+    do.__name__ = "do_" + name.replace("-", "_")
+    return do
+
+
+do_arm, do_start, do_stop = handler("arm"), handler("start"), handler("stop")
+do_estop, do_clear_estop = handler("estop"), handler("clear-estop")
+add_arm = add_start = add_stop = add_estop = add_clear_estop = add_command

@@ -1,0 +1,179 @@
+"""The pack file (TOML): the robots of one pack, their pins, wheels, mode and addresses.
+
+    [pack]                              # pack-wide; any robot field here is every robot's default
+    name = "lab"
+    wifi_ssid = "pack-lab"              # PACK_WIFI_SSID overrides; the password is never here
+    port = 5800                         # UDP port of every robot
+    broadcast = "192.168.4.255"         # optional: estop is also broadcast here
+    mode = "onboard"                    # onboard | offboard
+    controller = "toggle"
+    preset = "lab"
+    motor_pins = [[25, 26], [27, 14], [32, 33]]
+
+    [[robot]]                           # one per robot
+    id = 0                              # 0..5: hostname pack-0
+    address = "192.168.4.10"            # optional host[:port]; else `pack discover` finds it
+    wheel_offset_rad = 0.0              # any config.json field (firmware/README.md) but the
+                                        # secrets and key_file
+
+    pack = load(path)                   raises FleetError, one line per bad field
+    pack.robots -> [{"id": 0, "address": (host, port) | None, "fields": {...}}]
+    pack.config(robot, ssid, password)  the robot's config.json dict
+"""
+import tomllib
+
+from host.fleet import firmware
+from host.fleet.errors import FleetError
+
+PACK_ONLY = ("name", "broadcast")
+ROBOT_ONLY = ("id", "address")
+SECRETS = ("wifi_password",)
+NOT_HERE = ("key_file",)  # provision puts the key beside config.json
+
+
+def _robot_fields():
+    return sorted(set(firmware.fwconfig().FIELDS) - {"id"} - set(SECRETS) - set(NOT_HERE))
+
+
+def parse_address(text, default_port):
+    """'host' or 'host:port' -> (host, port); raises ValueError."""
+    if type(text) is not str or not text.strip():
+        raise ValueError("must be 'host' or 'host:port', got %r" % (text,))
+    host, sep, port = text.strip().rpartition(":")
+    if not sep:
+        return text.strip(), default_port
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError("must be 'host' or 'host:port' with a port 1..65535, got %r" % text)
+    return host, int(port)
+
+
+class Pack:
+    def __init__(self, path, name, broadcast, defaults, robots):
+        self.path = path
+        self.name = name
+        self.broadcast = broadcast  # (host, port) or None
+        self.defaults = defaults
+        self.robots = robots
+
+    def ids(self):
+        return [r["id"] for r in self.robots]
+
+    def robot(self, rid):
+        for r in self.robots:
+            if r["id"] == rid:
+                return r
+        raise FleetError("%s: no robot with id %d (ids: %s)" % (
+            self.path, rid, " ".join(str(i) for i in self.ids()) or "none"))
+
+    def port(self, rid):
+        return self.robot(rid)["fields"].get("port", firmware.fwconfig().PORT)
+
+    def config(self, rid, ssid, password):
+        """config.json of robot rid (key.hex beside it)."""
+        r = self.robot(rid)
+        cfg = {"_hostname": "pack-%d" % rid,
+               "_comment": "made by `pack provision` from %s; secrets: keep this file private"
+               % self.path.rsplit("/", 1)[-1],
+               "id": rid}
+        cfg.update(r["fields"])
+        cfg["wifi_ssid"] = ssid
+        cfg["wifi_password"] = password
+        return cfg
+
+
+def _check_fields(table, where, allowed, errors, out, also=()):
+    fw = firmware.fwconfig()
+    for k in table:
+        v = table[k]
+        if k in SECRETS:
+            errors.append("%s.%s: not allowed here: a secret does not belong in a file that may be "
+                          "shared or committed (set PACK_WIFI_PASSWORD, or answer the prompt of "
+                          "`pack provision`)" % (where, k))
+        elif k in NOT_HERE:
+            errors.append("%s.%s: not allowed here: `pack provision` writes the key beside each "
+                          "config" % (where, k))
+        elif k in fw.FIELDS and k in allowed:
+            try:
+                fw.FIELDS[k][0](v)
+                out[k] = v
+            except ValueError as e:
+                errors.append("%s.%s: %s" % (where, k, e))
+        elif k not in allowed:
+            errors.append("%s.%s: unknown field (known: %s)" % (
+                where, k, " ".join(sorted(set(allowed) | set(also)))))
+
+
+def load(path):
+    path = str(path)
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except OSError as e:
+        raise FleetError("%s: cannot read (%s)" % (path, e.strerror)) from None
+    except tomllib.TOMLDecodeError as e:
+        raise FleetError("%s: not valid TOML (%s)" % (path, e)) from None
+    errors = []
+    for k in doc:
+        if k not in ("pack", "robot"):
+            errors.append("%s: %s: unknown table (known: [pack], [[robot]])" % (path, k))
+    pack = doc.get("pack", {})
+    robots = doc.get("robot", [])
+    if type(pack) is not dict:
+        raise FleetError("%s: pack: must be a table [pack]" % path)
+    if type(robots) is not list or not robots or not all(type(r) is dict for r in robots):
+        raise FleetError("%s: robot: give one [[robot]] table per robot, with its id" % path)
+    fields = _robot_fields()
+    defaults = {}
+    where = "%s: pack" % path
+    _check_fields({k: v for k, v in pack.items() if k not in PACK_ONLY}, where, fields, errors,
+                  defaults, PACK_ONLY)
+    name = pack.get("name", "pack")
+    if type(name) is not str:
+        errors.append("%s.name: must be a string, got %r" % (where, name))
+    broadcast = None
+    if "broadcast" in pack:
+        try:
+            broadcast = parse_address(pack["broadcast"],
+                                      defaults.get("port", firmware.fwconfig().PORT))
+        except ValueError as e:
+            errors.append("%s.broadcast: %s" % (where, e))
+    out = []
+    seen = set()
+    n_agents = firmware.fwconfig().N_AGENTS
+    for i, r in enumerate(robots):
+        where = "%s: robot[%d]" % (path, i)
+        rid = r.get("id")
+        if type(rid) is not int or not 0 <= rid < n_agents:
+            errors.append("%s.id: must be an integer in 0..%d, got %r" % (where, n_agents - 1, rid))
+            continue
+        if rid in seen:
+            errors.append("%s.id: robot %d is given twice" % (where, rid))
+            continue
+        seen.add(rid)
+        own = {}
+        _check_fields({k: v for k, v in r.items() if k not in ROBOT_ONLY}, where,
+                      fields, errors, own, ROBOT_ONLY)
+        merged = dict(defaults, **own)
+        port = merged.get("port", firmware.fwconfig().PORT)
+        address = None
+        if "address" in r:
+            try:
+                address = parse_address(r["address"], port)
+                if address[1] != port:
+                    errors.append("%s.address: port %d is not the robot's port %d" % (
+                        where, address[1], port))
+            except ValueError as e:
+                errors.append("%s.address: %s" % (where, e))
+        out.append({"id": rid, "address": address, "fields": merged})
+    if errors:
+        raise FleetError(errors)
+    out.sort(key=lambda r: r["id"])
+    return Pack(path, name, broadcast, defaults, out)
+
+
+def check_config(cfg, where, key_path):
+    """The firmware's own check of a robot config (ESP32 rules) -> [error lines]."""
+    fw = firmware.fwconfig()
+    raw = dict(cfg, key_file=str(key_path))
+    _, errors = fw.check(raw, where, firmware.esp32_hal())
+    return errors

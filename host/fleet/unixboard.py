@@ -1,0 +1,153 @@
+"""A stand-in board with no hardware: the MicroPython unix port's REPL, on a pty, served on a
+TCP socket on 127.0.0.1, so that mpremote (and `pack deploy`) reach it as
+`socket://127.0.0.1:PORT`. Its filesystem is the folder it runs in.
+
+    with UnixBoard(folder) as b:        # micropython started in folder, killed by pid on exit
+        pack deploy --port b.url --robot-id 0 --resume
+
+One client at a time; a new connection after the last one closed is served too. The pty is
+raw (no echo, no line editing), so the bytes are what a UART would carry. A board running the
+app: UnixBoard(folder, ("-i", "main.py"), isig=True, ready=b"pack-0: ") - Ctrl-C on the line
+interrupts it (SIGINT, as a UART Ctrl-C on the ESP32) and -i leaves a REPL, as on the ESP32;
+with isig=False a Ctrl-C is just a byte the running app never reads: a board that cannot be
+entered.
+"""
+import os
+import pty
+import select
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tty
+
+
+def find_micropython():
+    here = os.path.join(os.path.dirname(sys.executable), "micropython")
+    return here if os.path.exists(here) else shutil.which("micropython")
+
+
+def _controlling_tty():
+    # in the child: a session of its own with the pty as its terminal, so that the line's
+    # Ctrl-C (with ISIG) reaches it as SIGINT
+    import fcntl
+    import termios
+    os.setsid()
+    fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+
+class UnixBoard:
+    def __init__(self, folder, args=(), isig=False, ready=b">>> ", heap="2M", ready_s=10.0):
+        exe = find_micropython()
+        if exe is None:
+            raise RuntimeError("micropython (the unix port) not found")
+        self.folder = str(folder)
+        master, slave = pty.openpty()
+        tty.setraw(slave)
+        if isig:
+            import termios
+            mode = termios.tcgetattr(slave)
+            mode[3] |= termios.ISIG  # Ctrl-C -> SIGINT
+            termios.tcsetattr(slave, termios.TCSANOW, mode)
+        self.proc = subprocess.Popen([exe, "-X", "heapsize=" + heap, *args], stdin=slave,
+                                     stdout=slave, stderr=slave, cwd=self.folder, close_fds=True,
+                                     preexec_fn=_controlling_tty)
+        os.close(slave)
+        self.master = master
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind(("127.0.0.1", 0))
+        self.server.listen(1)
+        self.url = "socket://127.0.0.1:%d" % self.server.getsockname()[1]
+        self.banner = self._read_until(ready, ready_s)
+        self._stop = False
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _read_until(self, marker, timeout_s):
+        out = b""
+        t_end = time.monotonic() + timeout_s
+        while marker not in out and time.monotonic() < t_end:
+            r, _, _ = select.select([self.master], [], [], 0.05)
+            if r:
+                out += os.read(self.master, 4096)
+        if marker not in out:
+            self.close()
+            raise RuntimeError("micropython REPL did not start: %r" % out)
+        return out
+
+    def _serve(self):
+        while not self._stop:
+            r, _, _ = select.select([self.server], [], [], 0.1)
+            if not r:
+                continue
+            try:
+                conn, _ = self.server.accept()
+            except OSError:
+                return
+            with conn:
+                self._pump(conn)
+
+    def _pump(self, conn):
+        while not self._stop:
+            r, _, _ = select.select([conn, self.master], [], [], 0.1)
+            try:
+                if conn in r:
+                    data = conn.recv(4096)
+                    if not data:
+                        return  # client gone; the REPL stays where it is
+                    os.write(self.master, data)
+                if self.master in r:
+                    conn.sendall(os.read(self.master, 4096))
+            except OSError:
+                return
+
+    def alive(self):
+        return self.proc.poll() is None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        self._stop = True
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(timeout=10)
+        th = getattr(self, "_thread", None)
+        if th is not None:
+            th.join(timeout=2)
+        for c in (self.server.close, lambda: os.close(self.master)):
+            try:
+                c()
+            except OSError:
+                pass
+
+
+def main(argv=None):
+    """python -m host.fleet.unixboard FOLDER: serve a unix-port board until Ctrl-C."""
+    import argparse
+    ap = argparse.ArgumentParser(prog="unixboard", description="a MicroPython unix port REPL "
+                                 "on socket://127.0.0.1:PORT, its filesystem FOLDER")
+    ap.add_argument("folder")
+    ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
+    args = ap.parse_args(argv)
+    os.makedirs(args.folder, exist_ok=True)
+    with UnixBoard(args.folder, heap=args.heap) as b:
+        print("board %s at %s (Ctrl-C ends); e.g. pack deploy --port %s --robot-id 0 --resume"
+              % (args.folder, b.url, b.url), flush=True)
+        try:
+            while b.alive():
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Pack commands host-in-the-loop: six robots (the real firmware on the MicroPython unix port,
+firmware/soak.py's FirmwareProcess) on 127.0.0.10..15, one UDP port, known from the pack file's
+addresses; `pack arm | start | stop | estop | clear-estop` as the user runs them."""
+import importlib.util
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import pytest
+
+from host.fleet import commands, estop_hil, home
+from host.fleet.errors import FleetError
+from host.fleet.link import Link
+from host.fleet.unixboard import find_micropython
+from shared_algo import wire
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+_spec = importlib.util.spec_from_file_location("fleet_soak", ROOT / "firmware" / "soak.py")
+soak = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(soak)
+ADDR = ["127.0.0.%d" % (10 + i) for i in range(6)]
+
+
+def pack_toml(port, addrs):
+    return "[pack]\nport = %d\n" % port + "".join(
+        "[[robot]]\nid = %d\n%s" % (i, "address = \"%s\"\n" % a if a else "")
+        for i, a in enumerate(addrs))
+
+
+@pytest.fixture(scope="module")
+def six(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("six")
+    old = os.environ.get("PACK_HOME")
+    os.environ["PACK_HOME"] = str(tmp / "home")
+    key = home.create_key(home.ensure_home() / "key.hex")
+    port = soak.free_port()
+    (home.home() / "pack.toml").write_text(pack_toml(port, ADDR))
+    fws = []
+    try:
+        fws = [soak.FirmwareProcess({"id": i, "port": port, "bind": ADDR[i]}, key=key)
+               for i in range(6)]
+        yield key, port, fws
+    finally:
+        for f in fws:
+            f.close()
+        if old is None:
+            del os.environ["PACK_HOME"]
+        else:
+            os.environ["PACK_HOME"] = old
+
+
+def states(key, port):
+    with Link(key) as ln:
+        robots = {i: (ADDR[i], port) for i in range(6)}
+        acks = ln.command(robots, wire.PING)
+        assert all(a.result == "ok" for a in acks.values()), acks
+        tel = ln.telemetry(list(robots), 1.0)
+    return [wire.STATE_NAMES[tel[i][1]["state"]] for i in range(6)]
+
+
+def pack(args):
+    return subprocess.run([sys.executable, "-m", "host.fleet"] + args, cwd=ROOT,
+                          env=dict(os.environ), capture_output=True, text=True, timeout=60)
+
+
+def test_the_command_sequence(six):
+    key, port, fws = six
+    assert pack(["clear-estop"]).returncode == 0
+    r = pack(["start"])  # from idle: refused, arm first
+    assert r.returncode == 1
+    assert r.stdout.count("refused") == 6 and "arm it first" in r.stdout
+    assert r.stderr.strip() == "pack: start: refused by robot 0 1 2 3 4 5"
+    for cmd, state in (("arm", "armed"), ("start", "running"), ("stop", "stopped"),
+                       ("start", "running"), ("estop", "estop")):
+        r = pack([cmd])
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert r.stdout.splitlines()[0] == "%s: 6 robots, to each address" % cmd
+        for i in range(6):
+            assert "robot %d  %s:%d" % (i, ADDR[i], port) in r.stdout
+        assert states(key, port) == [state] * 6
+    r = pack(["arm"])  # latched
+    assert r.returncode == 1 and "clear-estop first" in r.stdout
+    r = pack(["clear-estop", "--robot", "2", "--robot", "4"])
+    assert r.returncode == 0 and r.stdout.startswith("clear-estop: 2 robots")
+    assert states(key, port) == ["estop", "estop", "idle", "estop", "idle", "estop"]
+    assert pack(["clear-estop"]).returncode == 0
+    assert states(key, port) == ["idle"] * 6
+    for f in fws:
+        assert f.proc.poll() is None
+
+
+def test_estop_reaches_all_six_within_100_ms(six):
+    key, port, fws = six
+    commands.send("arm", out=[].append)
+    commands.send("start", out=[].append)
+    lines = []
+    acks = commands.send("estop", out=lines.append)
+    assert all(a.result == "ok" and a.ms < commands.ESTOP_WITHIN_MS for a in acks.values())
+    assert lines[-1].startswith("acknowledged within 100 ms: 0 1 2 3 4 5 (slowest ")
+    assert states(key, port) == ["estop"] * 6
+    commands.send("clear-estop", out=[].append)
+
+
+def test_estop_under_relay_load_host_in_the_loop():
+    """The measurement of host/fleet/estop_hil.py, shortened: 10 rounds while a stand-in relay
+    sends every robot measurements at 50 Hz (the robots run their controller meanwhile)."""
+    acks = estop_hil.measure(rounds=10, load_hz=50.0)
+    assert sorted(acks) == list(range(6))
+    for i, rounds in acks.items():
+        assert len(rounds) == 10
+        assert all(a.result == "ok" and a.ms < commands.ESTOP_WITHIN_MS for a in rounds), rounds
+    assert estop_hil.report(acks).count(" 10/10 ") == 6
+
+
+def test_a_robot_that_does_not_answer_is_an_error_naming_it(six, tmp_path):
+    key, port, fws = six
+    p = tmp_path / "pack.toml"
+    p.write_text(pack_toml(port, ADDR[:5] + ["127.0.0.99"]))  # nothing at robot 5's address
+    r = pack(["estop", "--pack", str(p)])
+    assert r.returncode == 1
+    assert re.search(r"robot 5  127\.0\.0\.99:%d +NO ACK after \d+ sends" % port, r.stdout)
+    assert "acknowledged within 100 ms: 0 1 2 3 4 " in r.stdout
+    assert r.stderr.strip() == "pack: estop: robot 5 did not acknowledge: stop it by hand " \
+        "(power switch)"
+    p.write_text(pack_toml(port, ADDR[:4] + [None, None]))  # no address, not discovered
+    r = pack(["stop", "--pack", str(p)])
+    assert "robot 4  no address known: NOT SENT" in r.stdout and r.returncode == 1
+    assert r.stderr.startswith("pack: stop: not sent to robot 4 5: no address known")
+    pack(["clear-estop"])
+
+
+def test_estop_broadcast_reaches_a_robot_without_an_address(six, tmp_path):
+    """On the lab network `broadcast = "192.168.4.255"`; on loopback a datagram to robot 2's own
+    address stands in for it: destination 255 (every robot), and robot 2 answers it."""
+    key, port, fws = six
+    p = tmp_path / "pack.toml"
+    p.write_text(pack_toml(port, ADDR[:2] + [None] + ADDR[3:]).replace(
+        "[pack]\n", "[pack]\nbroadcast = \"%s\"\n" % ADDR[2]))
+    lines = []
+    acks = commands.send("estop", str(p), out=lines.append)
+    assert lines[0] == "estop: 5 robots, to each address and broadcast %s:%d" % (ADDR[2], port)
+    assert re.search(r"robot 2  \(broadcast only\) +ok ", "\n".join(lines))
+    assert all(a.result == "ok" and a.ms < commands.ESTOP_WITHIN_MS for a in acks.values())
+    assert sorted(acks) == list(range(6))
+    assert states(key, port) == ["estop"] * 6
+    commands.send("clear-estop", out=[].append)
+
+
+def test_the_tools_do_not_disturb_the_relays_stream(six):
+    """Relay (sender wire.HOST) measurements before and after a tool command (sender TOOL) are
+    all taken: the tools' sequence numbers live in a stream of their own."""
+    key, port, fws = six
+    fw = fws[3]
+    fw.addr = (ADDR[3], port)  # FirmwareProcess talks to 127.0.0.1 unless told
+    assert fw.command(wire.ARM) == "ok" and fw.command(wire.START) == "ok"  # as HOST
+    m = soak.example_measurement()
+    fw.drain()
+    fw.send(fw.tx.measurement(3, m))
+    commands.send("stop", only=[3], out=[].append)
+    fw.send(fw.tx.measurement(3, m))
+    assert fw.command(wire.PING) == "ok"
+    fw.drain()
+    tel = fw.expect(wire.TELEMETRY, 1.0)
+    assert tel is not None and tel["rejected"] == 0 and tel["state"] == 3  # stopped
+
+
+def test_unknown_robot_and_no_key(six, tmp_path, monkeypatch):
+    with pytest.raises(FleetError, match="no robot with id 7"):
+        commands.send("stop", only=[7])
+    monkeypatch.setenv("PACK_HOME", str(tmp_path / "empty"))
+    r = pack(["estop", "--pack", str(tmp_path / "nope.toml")])
+    assert r.returncode == 1 and "nope.toml: cannot read" in r.stderr

@@ -1,0 +1,127 @@
+"""`pack discover` with real mDNS on the loopback interface: a python-zeroconf responder on
+127.0.0.1 answers for pack-0.local .. pack-4.local (A records to 127.0.0.10..14, as stock
+MicroPython answers for its own hostname), robots 0..4 are the real firmware on the MicroPython
+unix port at those addresses, robot 5 is absent; the relay is advertised as _pack-relay._udp."""
+import asyncio
+import importlib.util
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from host.fleet import commands, discover, home, mdns
+from host.fleet.unixboard import find_micropython
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+LO = ["127.0.0.1"]
+pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+_spec = importlib.util.spec_from_file_location("fleet_soak_d", ROOT / "firmware" / "soak.py")
+soak = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(soak)
+ADDR = ["127.0.0.%d" % (10 + i) for i in range(6)]
+
+
+class Responder:
+    """mDNS answers for pack-<id>.local on 127.0.0.1 (zeroconf's registry, in its own loop)."""
+
+    def __init__(self, ids, port):
+        from zeroconf import IPVersion, ServiceInfo
+        from zeroconf.asyncio import AsyncZeroconf
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+
+        async def up():
+            azc = AsyncZeroconf(interfaces=LO, ip_version=IPVersion.V4Only)
+            infos = [ServiceInfo("_pack-test._udp.local.", "pack-%d._pack-test._udp.local." % i,
+                                 port=port, addresses=[socket.inet_aton(ADDR[i])],
+                                 server=mdns.hostname(i)) for i in ids]
+            done = await asyncio.gather(*(azc.async_register_service(
+                i, cooperating_responders=True) for i in infos))
+            await asyncio.gather(*done)
+            return azc
+
+        self.azc = asyncio.run_coroutine_threadsafe(up(), self.loop).result(30)
+
+    def close(self):
+        asyncio.run_coroutine_threadsafe(self.azc.async_close(), self.loop).result(10)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(timeout=5)
+
+
+@pytest.fixture(scope="module")
+def lan(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lan")
+    old = os.environ.get("PACK_HOME")
+    os.environ["PACK_HOME"] = str(tmp / "home")
+    key = home.create_key(home.ensure_home() / "key.hex")
+    port = soak.free_port()
+    (home.home() / "pack.toml").write_text(  # no addresses: found by name
+        "[pack]\nport = %d\n" % port + "".join("[[robot]]\nid = %d\n" % i for i in range(6)))
+    fws, resp = [], None
+    try:
+        fws = [soak.FirmwareProcess({"id": i, "port": port, "bind": ADDR[i]}, key=key)
+               for i in range(5)]
+        resp = Responder(range(5), port)
+        yield port
+    finally:
+        if resp is not None:
+            resp.close()
+        for f in fws:
+            f.close()
+        if old is None:
+            del os.environ["PACK_HOME"]
+        else:
+            os.environ["PACK_HOME"] = old
+
+
+def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
+    port = lan
+    with mdns.register_relay(5810, name="lab-relay", interfaces=LO, properties={"mocap": "sim"}):
+        r = subprocess.run([sys.executable, "-m", "host.fleet", "discover", "--timeout-s", "1.5",
+                            "--mdns-interface", "127.0.0.1"], cwd=ROOT, env=dict(os.environ),
+                           capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = r.stdout.splitlines()
+    assert rows[0].split()[:5] == ["id", "name", "address", "ping", "state"]
+    for i in range(5):
+        row = rows[1 + i].split()
+        assert row[:3] == [str(i), "pack-%d.local" % i, "%s:%d" % (ADDR[i], port)]
+        # id name address "<ping> ms" state fw heap "<telemetry age> ms" seen-by
+        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.1.0" and int(row[7]) > 10000
+        assert row[-2] == "ms" and row[-1] == "mDNS"
+    assert rows[6].startswith("5   pack-5.local   -") and "no answer to mDNS" in rows[6]
+    assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=1)" in r.stdout
+    assert "5 of 6 robots answered" in rows[-1]
+    known = json.loads((home.home() / "known.json").read_text())["robots"]
+    assert known == {str(i): {"host": ADDR[i], "port": port} for i in range(5)}
+
+    # the pack commands now reach them by what discovery found
+    lines = []
+    with pytest.raises(Exception, match="robot 5 did not acknowledge"):
+        commands.send("estop", out=lines.append)
+    assert "acknowledged within 100 ms: 0 1 2 3 4 " in "\n".join(lines)
+    commands.send("clear-estop", only=[0, 1, 2, 3, 4], out=[].append)
+
+
+def test_relay_registration_comes_and_goes():
+    reg = mdns.register_relay(5811, name="relay-b", interfaces=LO)
+    try:
+        found, relays = mdns.discover([], 1.0, LO)
+        assert ("relay-b", "127.0.0.1", 5811, {"wire": "1"}) in relays
+    finally:
+        reg.close()
+    found, relays = mdns.discover([], 1.0, LO)
+    assert not [r for r in relays if r[0] == "relay-b"]
+
+
+def test_nothing_answers(lan, tmp_path):
+    p = tmp_path / "pack.toml"
+    p.write_text("[pack]\nport = 9\n[[robot]]\nid = 5\n")
+    with pytest.raises(Exception, match="no robot answered"):
+        discover.discover(str(p), 0.5, LO, out=[].append)
