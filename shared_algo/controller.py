@@ -44,6 +44,7 @@ class ToggleController:
         self.prev_want = 0  # height change the last step was meant to make: +1 up, -1 down, 0 none
         self.flips = 0
         self.at_rest = False
+        self.gvx = self.gvy = 0.0  # goal term of the last command [m/s]
 
     def step(self, m):
         z = m.node_z
@@ -63,7 +64,24 @@ class ToggleController:
         self.prev_want = want
         delta = self.lifts * want
         self.delta = delta
+        # balancing term k1 * delta * v_b_hat; v_b points to the node's floor projection
+        bvx = bvy = 0.0
+        if delta != 0:
+            bx = m.node_dx
+            by = m.node_dy
+            bd = math.sqrt(bx * bx + by * by)
+            if bd > 1e-9:
+                s = self.k1 * delta / bd
+                bvx = s * bx
+                bvy = s * by
+        return self._field(m, want, bvx, bvy)
 
+    def _field(self, m, want, bvx, bvy, goal_scale=1.0):
+        """The rest of Eq. 6 around a balancing velocity (bvx, bvy) [m/s]: the goal term (times
+        goal_scale), the
+        stop band (want == 0: in the band), obstacle repulsion, the compression rule of Fig. 10
+        and the speed limit. Shared by every controller built on this one. Leaves the goal
+        term's share of the result in self.gvx, self.gvy [m/s]."""
         # goal term k3 * v_goal_hat, slowed near the goal
         gx = m.goal_dx
         gy = m.goal_dy
@@ -71,24 +89,20 @@ class ToggleController:
         goal_reached = gd <= self.goal_tol
         if want == 0 and goal_reached:  # stop band: level enough and there
             self.at_rest = True
+            self.gvx = self.gvy = 0.0
             return 0.0, 0.0
         self.at_rest = False
         vx = vy = 0.0
         if not goal_reached:
-            s = self.k3 / gd
+            s = self.k3 * goal_scale / gd
             if gd < self.goal_slow:
                 s *= gd / self.goal_slow
             vx = s * gx
             vy = s * gy
-
-        # balancing term k1 * delta * v_b_hat; v_b points to the node's floor projection
-        bx = m.node_dx
-        by = m.node_dy
-        bd = math.sqrt(bx * bx + by * by)
-        if delta != 0 and bd > 1e-9:
-            s = self.k1 * delta / bd
-            vx += s * bx
-            vy += s * by
+        self.gvx = vx
+        self.gvy = vy
+        vx += bvx
+        vy += bvy
 
         # obstacle term k2 * v_obs: each return pushes away, inversely to clearance squared
         k2 = self.k2
@@ -113,6 +127,8 @@ class ToggleController:
             s = self.v_max / v
             vx *= s
             vy *= s
+            self.gvx *= s
+            self.gvy *= s
         return vx, vy
 
     def _compression_rule(self, m, vx, vy):
@@ -139,11 +155,32 @@ class ToggleController:
         return vx, vy
 
 
-CONTROLLERS = {"toggle": ToggleController}
+# The registry of the robots' controllers, selectable by name everywhere (sim, Monte Carlo,
+# host-in-the-loop, relay, firmware). A value is a class, or "module:Class", imported on first
+# use, so a robot compiles only the controller it runs (and a controller module may import this
+# one). Every class takes (agent, params) and has step(m) -> (vx, vy), reset(), set_params(p),
+# and the attributes name, delta (int, in telemetry) and flips.
+# The wire id of a controller (set_controller) is its index in sorted(CONTROLLERS) (firmware/app.py):
+# a new name must sort after the existing ones, or CONTROLLER_IDS below must become the id table.
+CONTROLLERS = {
+    "toggle": ToggleController,                          # the paper, Eq. 6
+    "trim": "shared_algo.adaptive:TrimController",       # RLS estimate of own height response
+}
+CONTROLLER_IDS = tuple(sorted(CONTROLLERS))  # wire ids, in the order firmware/app.py uses
+
+
+def controller_class(name):
+    """The class registered under `name` (importing its module on first use)."""
+    if name not in CONTROLLERS:
+        raise ValueError("unknown controller %r (known: %s)" % (name, ", ".join(sorted(CONTROLLERS))))
+    c = CONTROLLERS[name]
+    if isinstance(c, str):
+        mod, cls = c.split(":")
+        c = getattr(__import__(mod, None, None, (cls,)), cls)
+        CONTROLLERS[name] = c
+    return c
 
 
 def make_controller(name, agent, params):
     """A new controller instance by registry name."""
-    if name not in CONTROLLERS:
-        raise ValueError("unknown controller %r (known: %s)" % (name, ", ".join(sorted(CONTROLLERS))))
-    return CONTROLLERS[name](agent, params)
+    return controller_class(name)(agent, params)

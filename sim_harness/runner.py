@@ -9,7 +9,7 @@ import math
 import random
 
 from shared_algo import omni
-from shared_algo.controller import make_controller
+from shared_algo.controller import CONTROLLERS, make_controller
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, PackState, sense
 from sim_harness.metrics import Metrics
@@ -75,10 +75,22 @@ def add_noise(m, rng, height_sd, position_sd):
         m.centre_dy += rng.gauss(0.0, position_sd)
 
 
+def controller_names():
+    """Every controller the simulator can run: the robots' (shared_algo) and the host-only
+    full-information ones (sim_harness.oracle)."""
+    from sim_harness.oracle import HOST_CONTROLLERS
+    return sorted(set(CONTROLLERS) | set(HOST_CONTROLLERS))
+
+
 def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None):
     """Simulate scenario `sc`. `controller` overrides sc.controller; `seed` overrides sc.seed for
     the start draw, headings, noise and loss (each from its own seeded generator);
-    `on_tick(t, pack)` is called after each tick (disturbances, visualisers)."""
+    `on_tick(t, pack)` is called after each tick (disturbances, visualisers).
+
+    A host-only controller (sim_harness.oracle.HOST_CONTROLLERS, e.g. `oracle`) gets the full
+    pack once per tick (step_full) instead of six measurements; its commands go through the
+    same packet loss and wheel limits, and the noise generator is drawn from identically, so
+    every controller sees the same loss pattern on the same seed."""
     seed = sc.seed if seed is None else seed
     start = start if start is not None else start_configuration(sc, random.Random(seed))
     pack = start.pack
@@ -87,7 +99,16 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     g = sc.geometry
     params = sc.controller_params()
     name = controller or sc.controller
-    controllers = [make_controller(name, i, params) for i in range(N_AGENTS)]
+    oracle = None
+    if name not in CONTROLLERS:
+        from sim_harness.oracle import HOST_CONTROLLERS, make_host_controller
+        if name in HOST_CONTROLLERS:
+            oracle = make_host_controller(name, sc)
+    if oracle is None:
+        controllers = [make_controller(name, i, params) for i in range(N_AGENTS)]
+    else:
+        controllers = [oracle] * N_AGENTS
+        full = None
     meas = [Measurement() for _ in range(N_AGENTS)]
     wheels = omni.Omni()
     wheel_out = [0.0, 0.0, 0.0]
@@ -116,6 +137,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     for step in range(1, n_steps + 1):
         t = step * dt
         sync_state(state, pack, t)
+        if oracle is not None:
+            full = oracle.step_full(pack, t)
         for i in range(N_AGENTS):
             if sc.loss > 0.0 and rng.random() < sc.loss:
                 stale[i] += 1
@@ -123,10 +146,16 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                     vel[2 * i] = vel[2 * i + 1] = 0.0
             else:
                 stale[i] = 0
-                m = sense(state, i, sc.sensor_range_m, radius, meas[i])
-                if noisy:
-                    add_noise(m, rng, sc.noise_height_m, sc.noise_position_m)
-                vx, vy = controllers[i].step(m)
+                if oracle is None:
+                    m = sense(state, i, sc.sensor_range_m, radius, meas[i])
+                    if noisy:
+                        add_noise(m, rng, sc.noise_height_m, sc.noise_position_m)
+                    vx, vy = controllers[i].step(m)
+                else:
+                    if noisy:  # same draws as the others: the same loss pattern per seed
+                        add_noise(meas[i], rng, sc.noise_height_m, sc.noise_position_m)
+                    vx = full[2 * i]
+                    vy = full[2 * i + 1]
                 # the robot's wheels: world velocity -> body frame -> wheel speeds, clamped
                 h = headings[i]
                 bx, by = omni.world_to_body(vx, vy, h)
