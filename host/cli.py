@@ -319,7 +319,8 @@ def do_fake_motive(args):
     try:
         fake = fake_motive.FakeMotive(motive_world.trace_bodies_fn(run), version=version, rate_hz=args.rate_hz,
                                       command_port=args.command_port, data_port=args.data_port,
-                                      multicast=args.multicast, interface=args.interface)
+                                      multicast=args.multicast, interface=args.interface,
+                                      multicast_group=args.multicast_group)
     except OSError as e:
         raise PackError("cannot open sockets on %s (command %d, data %d): %s"
                         % (args.interface, args.command_port, args.data_port, e)) from None
@@ -341,16 +342,9 @@ def do_fake_motive(args):
 
 
 def add_fake_motive(p):
+    from sim_harness.fake_motive import add_server_arguments
     p.add_argument("--scenario", default="obstacle-course", help="the simulated world to serve")
-    p.add_argument("--natnet", default="4.1", help="NatNet version: 3.0, 3.1, 4.0, 4.1 or 4.2")
-    p.add_argument("--rate-hz", type=float, default=120.0)
-    m = p.add_mutually_exclusive_group()
-    m.add_argument("--multicast", dest="multicast", action="store_true", default=True)
-    m.add_argument("--unicast", dest="multicast", action="store_false")
-    p.add_argument("--command-port", type=int, default=1510)
-    p.add_argument("--data-port", type=int, default=1511)
-    p.add_argument("--interface", default="127.0.0.1")
-    p.add_argument("--duration-s", type=float, default=600.0)
+    add_server_arguments(p)
 
 
 COMMANDS = {

@@ -423,9 +423,8 @@ def demo_bodies(t: float, n: int = 3):
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="pack fake-motive",
-                                description="Serve moving demo rigid bodies over NatNet, as Motive does.")
+def add_server_arguments(p):
+    """The server's command-line options (shared by `pack fake-motive`)."""
     p.add_argument("--natnet", default="4.1", help="NatNet version to speak: 3.0, 3.1, 4.0, 4.1 or 4.2")
     p.add_argument("--rate-hz", type=float, default=120.0)
     mode = p.add_mutually_exclusive_group()
@@ -435,8 +434,14 @@ def main(argv=None) -> int:
     p.add_argument("--data-port", type=int, default=DEFAULT_DATA_PORT)
     p.add_argument("--interface", default="127.0.0.1", help="local IP to serve on (and multicast from)")
     p.add_argument("--multicast-group", default=DEFAULT_MULTICAST_GROUP)
-    p.add_argument("--bodies", type=int, default=3, help="number of demo bodies")
     p.add_argument("--duration-s", type=float, default=600.0, help="stop after this long")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="pack fake-motive",
+                                description="Serve moving demo rigid bodies over NatNet, as Motive does.")
+    add_server_arguments(p)
+    p.add_argument("--bodies", type=int, default=3, help="number of demo bodies")
     args = p.parse_args(argv)
     try:
         version = nn.natnet_version(args.natnet)

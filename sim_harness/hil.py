@@ -515,19 +515,28 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
                 ses.check_alive()
                 raise HilError("robot %d did not answer tick %d within %.1f s:\n%s" % (
                     i, step, ses.reply_timeout_s, r.console()[-2000:]))
-            ses.answered[i] += 1
-            ses.last_tel[i] = tel
-            bx, by, _wz = wheels.forward(tel["wheels"])  # what the robot's wheels do
-            vx, vy = omni.body_to_world(bx, by, headings[i])
-            new_ax[i] = pack.ax[i] + vx * dt
-            new_ay[i] = pack.ay[i] + vy * dt
-        frac = pack.move_agents(new_ax, new_ay)
-        tilt = pack.tilt_deg()
-        metrics.observe(t, tilt, pack, frac)
-        trace.add(t, tilt, pack)
-        ses.t = t
-        if on_tick is not None:
-            on_tick(t, pack, ses)
+            _take_wheels(ses, i, tel, wheels, pack, headings, dt, new_ax, new_ay)
+        _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick)
+
+
+def _take_wheels(ses, i, tel, wheels, pack, headings, dt, new_ax, new_ay):
+    # robot i's telemetry: its wheel speeds, through the forward kinematics, move its agent
+    ses.answered[i] += 1
+    ses.last_tel[i] = tel
+    bx, by, _wz = wheels.forward(tel["wheels"])
+    vx, vy = omni.body_to_world(bx, by, headings[i])
+    new_ax[i] = pack.ax[i] + vx * dt
+    new_ay[i] = pack.ay[i] + vy * dt
+
+
+def _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick):
+    frac = pack.move_agents(new_ax, new_ay)
+    tilt = pack.tilt_deg()
+    metrics.observe(t, tilt, pack, frac)
+    trace.add(t, tilt, pack)
+    ses.t = t
+    if on_tick is not None:
+        on_tick(t, pack, ses)
 
 
 def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps):
@@ -572,21 +581,9 @@ def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick
                         raise HilError("the relay stopped the pack: %s" % relay.pack_stop)
                     _await_telemetry(relay, sock, before, ses.reply_timeout_s, step)
                     for i, ln in enumerate(relay.links):
-                        tel = ln.telemetry
-                        ses.answered[i] += 1
                         ses.sent[i] = ln.sent
-                        ses.last_tel[i] = tel
-                        bx, by, _wz = wheels.forward(tel["wheels"])
-                        vx, vy = omni.body_to_world(bx, by, headings[i])
-                        new_ax[i] = pack.ax[i] + vx * dt
-                        new_ay[i] = pack.ay[i] + vy * dt
-                    frac = pack.move_agents(new_ax, new_ay)
-                    tilt = pack.tilt_deg()
-                    metrics.observe(t, tilt, pack, frac)
-                    trace.add(t, tilt, pack)
-                    ses.t = t
-                    if on_tick is not None:
-                        on_tick(t, pack, ses)
+                        _take_wheels(ses, i, ln.telemetry, wheels, pack, headings, dt, new_ax, new_ay)
+                    _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick)
             finally:
                 source.close()
     finally:
