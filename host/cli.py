@@ -268,10 +268,20 @@ def do_relay(args):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((args.bind, 0))
     sock.setblocking(False)
+    rec = None
+    if args.record:
+        from host.recording import Recorder, RecordingError
+        try:
+            rec = Recorder(args.record, config=cfg)
+        except RecordingError as e:
+            sock.close()
+            raise PackError(str(e)) from None
     try:
-        r = relay.Relay(cfg, key, sock=sock)
+        r = relay.Relay(cfg, key, sock=sock, recorder=rec)
     except OSError as e:
         raise PackError("cannot resolve a robot address: %s" % e) from None
+    if rec is not None:
+        rec.attach(r)
     try:
         source.open()
     except mocap.MocapError as e:
@@ -294,6 +304,13 @@ def do_relay(args):
         sock.close()
         if advert is not None:
             advert.close()
+        if rec is not None:
+            from host.recording import RecordingError
+            try:
+                rec.close()
+                print("relay: recorded to %s" % args.record)
+            except RecordingError as e:
+                print("pack: relay: recording: %s" % e, file=sys.stderr)
     print(relay.status_line(r.status()))
     return 0
 
@@ -304,6 +321,19 @@ def add_relay(p):
     p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
     p.add_argument("--bind", default="0.0.0.0", help="local address for the robots' telemetry")
     p.add_argument("--no-advertise", action="store_true", help="do not advertise the relay over mDNS (DNS-SD)")
+    p.add_argument("--record", metavar="FILE.mcap",
+                   help="record the session (frames, packets, telemetry, status) for Foxglove and pack replay")
+
+
+# ---- replay ------------------------------------------------------------------------------
+def do_replay(args):
+    from host import replay
+    return replay.do_replay(args)
+
+
+def add_replay(p):
+    from host import replay
+    replay.add_replay(p)
 
 
 # ---- fake-motive --------------------------------------------------------------------------
@@ -352,6 +382,7 @@ COMMANDS = {
     "scenarios": (do_scenarios, add_scenarios, "list the built-in scenarios"),
     "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
     "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
+    "replay": (do_replay, add_replay, "feed a recorded session (MCAP) back through the relay or the simulator"),
     "fake-motive": (do_fake_motive, add_fake_motive, "serve a simulated scenario over NatNet, as Motive does"),
     "relay": (do_relay, add_relay, "the mocap relay: each robot gets only its own measurement"),
     "provision": fleet.COMMANDS["provision"],

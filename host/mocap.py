@@ -335,9 +335,15 @@ class MotionCaptureSource(MocapSource):
 
 
 # --- registry ---------------------------------------------------------------------------------
+def _replay_source(**options):
+    from .replay import ReplaySource  # a recorded session (MCAP), see host/replay.py
+    return ReplaySource(**options)
+
+
 SOURCES = {
     "natnet": NatNetSource,
     "motioncapture": MotionCaptureSource,
+    "replay": _replay_source,
 }
 
 

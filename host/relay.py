@@ -50,6 +50,7 @@ class RobotLink:
         self.telemetry = None
         self.telemetry_at = None
         self.telemetry_count = 0
+        self.next_due = None  # when the next packet to this robot is due [s]
         self.sent_times = []  # send times in the last status window [s]
         self.stopped_for = None  # why this robot was sent a stop, while it lasts
 
@@ -150,8 +151,11 @@ class Relay:
                         self.stop_robot(link, "its rigid body %r lost tracking" % link.body)
                     continue
                 link.stopped_for = None
-                if link.sent_times and now - link.sent_times[-1] < 0.999 * period:
+                # a schedule, not a minimum gap: the first frame after each due time is sent, so
+                # the average rate is rate_hz whatever the frame rate
+                if link.next_due is not None and now < link.next_due:
                     continue
+                link.next_due = now + period if link.next_due is None else max(link.next_due + period, now - period)
                 m = sense(self.state, i, self.cfg.sensor_range_m, self.radius, self.meas[i])
                 if self.controllers is None:
                     pkt = self.tx.measurement(link.id, m)

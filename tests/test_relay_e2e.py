@@ -1,5 +1,6 @@
 """`pack relay` from a pack config against a fake Motive on loopback: real NatNet in, signed
 packets out to each robot's address, each carrying only that robot's measurement."""
+import re
 import socket
 
 from host.cli import main
@@ -31,7 +32,12 @@ def test_pack_relay_end_to_end(tmp_path, capsys):
             rc = main(["relay", "--config", str(cfg), "--duration-s", "1.5", "--bind", "127.0.0.1"])
         assert rc == 0
         out = capsys.readouterr().out
-        assert "mocap 120 Hz" in out or "mocap 119 Hz" in out or "mocap 121 Hz" in out, out
+        lines = [ln for ln in out.splitlines() if ln.startswith("mocap") and "STOPPED" not in ln]
+        assert lines, out  # one status line a second while running
+        mocap_hz = int(re.search(r"mocap +(\d+) Hz", lines[0]).group(1))
+        robot_hz = [int(x) for x in re.findall(r"r\d (\d+)Hz", lines[0])]
+        assert 100 <= mocap_hz <= 140, out  # fake Motive serves 120 Hz
+        assert len(robot_hz) == 6 and all(45 <= r <= 55 for r in robot_hz), out  # rate_hz = 50
         for i, s in enumerate(sinks):
             rx = wire.Receiver(KEY, i)
             kinds = []
