@@ -76,9 +76,8 @@ class ToggleController:
                 bvy = s * by
         return self._field(m, want, bvx, bvy)
 
-    def _field(self, m, want, bvx, bvy, goal_scale=1.0):
-        """The rest of Eq. 6 around a balancing velocity (bvx, bvy) [m/s]: the goal term (times
-        goal_scale), the
+    def _field(self, m, want, bvx, bvy):
+        """The rest of Eq. 6 around a balancing velocity (bvx, bvy) [m/s]: the goal term, the
         stop band (want == 0: in the band), obstacle repulsion, the compression rule of Fig. 10
         and the speed limit. Shared by every controller built on this one. Leaves the goal
         term's share of the result in self.gvx, self.gvy [m/s]."""
@@ -94,7 +93,7 @@ class ToggleController:
         self.at_rest = False
         vx = vy = 0.0
         if not goal_reached:
-            s = self.k3 * goal_scale / gd
+            s = self.k3 / gd
             if gd < self.goal_slow:
                 s *= gd / self.goal_slow
             vx = s * gx

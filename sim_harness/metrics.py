@@ -1,8 +1,16 @@
 """What a run is judged by: tilt of the load normal over time, time to first get below the
 tilt bound and time after which it stays below, node height errors, closest agent-agent and
 agent-obstacle clearances, compression-rule (Fig. 10) violations, constraint residual, node
-jumps (an independent check that the load never changed assembly branch), goal error."""
+jumps (an independent check that the load never changed assembly branch), goal error.
 
+With a goal, also: the first time the load centre is within the goal tolerance, the largest tilt
+once the load has been levelled (after it first got below the tilt bound, or after
+CARRY_GRACE_S at the latest), and a stall detector for the potential field's local minima: the
+pack is stalled while its best goal distance so far has improved by less than STALL_PROGRESS_M
+over the last STALL_WINDOW_S and the goal is not reached. A run that ends short of the goal
+while stalled fails with "stalled"; one still making progress with "goal_not_reached"."""
+
+import collections
 import math
 
 from shared_algo.params import N_AGENTS, side_of
@@ -11,6 +19,9 @@ from shared_algo.sensing import inside_polygon, nearest_on_polygon
 TILT_BOUND_DEG = 2.0       # Section VI.A: "an angle under 2 degrees"
 RESIDUAL_BOUND_M = 1e-9    # worst constraint residual allowed after any step
 FALL_TILT_DEG = 30.0       # beyond this the load is taken to have slid off
+STALL_WINDOW_S = 10.0      # stall detector: sliding window [s] ...
+STALL_PROGRESS_M = 0.05    # ... in which the best goal distance must improve by this much [m]
+CARRY_GRACE_S = 15.0       # carry tilt counts from the first time below the bound, at most this late [s]
 
 
 class Metrics:
@@ -35,6 +46,16 @@ class Metrics:
         self.travel_m = [0.0] * N_AGENTS
         self._prev = None
         self.t_end = 0.0
+        # goal progress and the stall detector (a scenario may set stall_window_s, stall_progress_m)
+        self.stall_window_s = getattr(sc, "stall_window_s", STALL_WINDOW_S)
+        self.stall_progress_m = getattr(sc, "stall_progress_m", STALL_PROGRESS_M)
+        self.goal_reached_s = None    # first time the centre is within goal_tol [s]
+        self.best_goal_m = math.inf   # closest the centre has come to the goal [m]
+        self.stalls = 0               # stall episodes
+        self.first_stall_s = None     # when the first stall was detected [s]
+        self.stalled_since_s = None   # while stalled: start of the window without progress [s]
+        self._window = collections.deque(maxlen=max(1, int(round(self.stall_window_s * sc.rate_hz))) + 1)
+        self.carry_max_tilt_deg = 0.0  # largest tilt once levelled [deg]
 
     def observe(self, t, tilt, pack, frac):
         if tilt < TILT_BOUND_DEG:
@@ -44,6 +65,8 @@ class Metrics:
             self.last_above_s = t
         if tilt > self.max_tilt_deg:
             self.max_tilt_deg = tilt
+        if (self.first_below_s is not None or t >= CARRY_GRACE_S) and tilt > self.carry_max_tilt_deg:
+            self.carry_max_tilt_deg = tilt
         if frac < 1.0:
             self.blocked_ticks += 1
         self.t_end = t
@@ -80,6 +103,8 @@ class Metrics:
         # Fig. 10: each agent on its own side of the line node projection - centre projection
         cx = (pack.nx[0] + pack.nx[1] + pack.nx[2]) / 3.0
         cy = (pack.ny[0] + pack.ny[1] + pack.ny[2]) / 3.0
+        if self.has_goal:
+            self._progress(t, math.hypot(cx - self.goal[0], cy - self.goal[1]))
         for i in range(N_AGENTS):
             j = i >> 1
             ux = pack.nx[j] - cx
@@ -103,6 +128,26 @@ class Metrics:
                 if d > 20.0 * agent_move + 1e-3:
                     self.node_jumps += 1
         self._prev = (ax[:], ay[:], nodes)
+
+    def _progress(self, t, d):
+        """Goal distance d [m] at time t [s]: time to goal and the stall detector."""
+        if d <= self.goal_tol and self.goal_reached_s is None:
+            self.goal_reached_s = t
+        if d < self.best_goal_m:
+            self.best_goal_m = d
+        w = self._window
+        w.append((t, self.best_goal_m))
+        if len(w) < w.maxlen:
+            return  # less than one window of history
+        t0, best0 = w[0]
+        if d > self.goal_tol and best0 - self.best_goal_m < self.stall_progress_m:
+            if self.stalled_since_s is None:
+                self.stalled_since_s = t0
+                self.stalls += 1
+                if self.first_stall_s is None:
+                    self.first_stall_s = t
+        else:
+            self.stalled_since_s = None
 
     def finish(self, pack, controllers):
         c = pack.centre()
@@ -137,7 +182,7 @@ class Metrics:
         if self.blocked_ticks:
             out.append("load_could_not_follow")
         if self.has_goal and self.goal_error_m > self.goal_tol:
-            out.append("goal_not_reached")
+            out.append("stalled" if self.stalled_since_s is not None else "goal_not_reached")
         return out
 
     def summary(self):
@@ -160,4 +205,10 @@ class Metrics:
             "goal_error_m": self.goal_error_m,
             "travel_m": max(self.travel_m),
             "toggle_flips": self.flips,
+            "carry_max_tilt_deg": self.carry_max_tilt_deg,
+            "time_to_goal_s": self.goal_reached_s,
+            "stalled": self.stalled_since_s is not None,
+            "stalled_since_s": self.stalled_since_s,
+            "first_stall_s": self.first_stall_s,
+            "stalls": self.stalls,
         }

@@ -10,6 +10,7 @@ import statistics
 import time
 
 from sim_harness import runner
+from sim_harness.placement import PLACEMENTS
 from sim_harness.scenario import Scenario
 
 
@@ -20,12 +21,21 @@ def trial_seed(seed, k):
 
 def study_scenario(preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, controller="toggle",
                    rate_hz=50.0, spread_jitter_deg=15.0, spread_deg=(), noise_height_m=0.0,
-                   loss=0.0, seed=1):
-    """The scenario every trial of a study shares (start drawn per trial)."""
-    return Scenario(name="montecarlo", preset=preset, seed=seed, tilt_deg=tilt_deg,
+                   loss=0.0, seed=1, placement=None):
+    """The scenario every trial of a study shares (start drawn per trial). `placement` (a name
+    in placement.PLACEMENTS: nominal, wide) sets the spread and its jitter; "nominal" draws
+    exactly what the defaults draw."""
+    if placement is not None:
+        if placement not in PLACEMENTS:
+            raise ValueError("unknown placement %r (known: %s)" % (placement, ", ".join(PLACEMENTS)))
+        base, spread_jitter_deg = PLACEMENTS[placement]
+        spread_deg = (base,) * 6
+    sc = Scenario(name="montecarlo", preset=preset, seed=seed, tilt_deg=tilt_deg,
                     duration_s=horizon_s, rate_hz=rate_hz, random_start=True,
                     spread_jitter_deg=spread_jitter_deg, spread_deg=tuple(spread_deg),
                     noise_height_m=noise_height_m, loss=loss, controller=controller)
+    sc.placement = placement or ("custom" if spread_deg else "nominal")
+    return sc
 
 
 def run_trial(args):
@@ -90,6 +100,9 @@ def report(sc, results, seed, workers, wall):
         "trials": len(results),
         "controller": sc.controller,
         "preset": sc.preset,
+        "placement": getattr(sc, "placement", "nominal"),
+        "noise_height_m": sc.noise_height_m,
+        "loss": sc.loss,
         "tilt_deg": sc.tilt_deg,
         "horizon_s": sc.duration_s,
         "rate_hz": sc.rate_hz,

@@ -12,6 +12,14 @@ MIN_REACH_FRACTION = 0.25  # a start keeps every rod's horizontal reach above th
 CLEARANCE_MARGIN = 0.02    # agents start at least this far apart, footprint to footprint [m]
 MAX_DRAWS = 200
 
+# Random-start placements of the Monte-Carlo studies: each agent's spread off its node's radial
+# line (seen from the load centre) is drawn from base +- jitter [deg].
+#   nominal  60 +- 15: the two agents of a node 90-150 deg apart around it, on its outer side
+#   wide    110 +- 15: 190-250 deg apart, each near the tangent through its node or inside it;
+#            neighbouring nodes' agents start 4-10 cm apart (footprint to footprint), and the
+#            toggle's radial rule works against the coupling to the other nodes more often
+PLACEMENTS = {"nominal": (60.0, 15.0), "wide": (110.0, 15.0)}
+
 
 class PlacementError(ValueError):
     pass

@@ -3,7 +3,7 @@
     python tools/bench_micropython.py [--steps 2000]
 
 Times ToggleController.step (a realistic Measurement: below the desired height, goal far,
-three obstacle returns), sense() (a full PackState, six agents, two disc obstacles) and, for
+three obstacle returns), the `trim` controller's step on the same Measurement, sense() (a full PackState, six agents, two disc obstacles) and, for
 the firmware's budget, Omni.drive (world velocity -> limited wheel speeds) under
 the MicroPython unix port with the robot's heap (-X heapsize=64K), and the same code under
 CPython for comparison. Prints us/step and bytes/step.
@@ -88,6 +88,25 @@ for k, (dx, dy) in enumerate(((0.25, 0.05), (0.1, -0.3), (-0.2, -0.2))):
 m.n_obs = 3
 bench("controller", ctrl.step, m)
 
+# the same step of the `trim` controller (shared_algo/adaptive.py): moving at full speed, so
+# the RLS update, the direction belief and the approach law all run; the clock advances 20 ms a
+# call (the wrapper's own cost is measured alone and subtracted: "trim" is the step itself)
+trim = make_controller("trim", 0, p)
+
+
+def tick(mm):
+    mm.t += 0.02
+    return mm
+
+
+def trim_step(mm):
+    mm.t += 0.02
+    return trim.step(mm)
+
+
+bench("tick", tick, m)
+bench("trim", trim_step, m)
+
 g = params.geometry("lab")
 s = PackState()
 for j in range(3):
@@ -152,9 +171,16 @@ def run(cmd, steps, env_var):
 def table(rows):
     lines = ["%-28s %-11s %8s %11s" % ("interpreter", "what", "us/step", "bytes/step")]
     for interp, results in rows:
-        for what in ("controller", "sensing", "omni.drive"):
+        if "trim" in results and "tick" in results:  # the step alone, without the clock wrapper
+            us, per = results["trim"]
+            tus, tper = results["tick"]
+            results["trim"] = (us - tus, None if per is None or tper is None else per - tper)
+        for what in ("controller", "trim", "sensing", "omni.drive"):
+            if what not in results:
+                continue
             us, per = results[what]
-            lines.append("%-28s %-11s %8.1f %11s" % (interp, what, us, "-" if per is None else per))
+            label = "toggle" if what == "controller" else what
+            lines.append("%-28s %-11s %8.1f %11s" % (interp, label, us, "-" if per is None else per))
     return "\n".join(lines)
 
 
