@@ -7,6 +7,7 @@ import pathlib
 import sys
 
 from host import fleet
+from sim_harness import figures
 
 
 class PackError(Exception):
@@ -395,6 +396,7 @@ COMMANDS = {
     "estop": fleet.COMMANDS["estop"],
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
+    "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
 

@@ -1,0 +1,239 @@
+"""The paper's analytic figures: the singular posture of Fig. 3 with cond(J1), the Section III.B
+example (agents 1 to 3 at 1:2:3 projected onto K_G ∩ A, against the plain Eq. 4 projection), and
+the Section IV.B error bound checked against the fast kinematics."""
+
+import math
+
+import numpy as np
+
+from shared_algo.params import N_AGENTS, node_of, side_of
+from sim_harness import cspace
+from sim_harness.kinematics import Pack
+
+# Section IV.B: "b = 0.3, dv_b = 0.01, v_b = 0.21" with l = 0.3 (paper-sim); the paper: ~2.6 deg
+PAPER_BOUND = {"b": 0.3, "dv_b": 0.01, "v_b": 0.21, "l": 0.3, "paper_deg": 2.6}
+
+
+def save_png(fig, path, dpi=100):
+    """Save a figure as a palette PNG (256 colours: a third of the size, same look) and close it."""
+    import matplotlib.pyplot as plt
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    shrink_png(path)
+    return path
+
+
+def shrink_png(path):
+    from PIL import Image
+    with Image.open(path) as im:
+        q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    q.save(path, optimize=True)
+
+
+# --- Fig. 3 -------------------------------------------------------------------------------------
+
+def fig3_ts():
+    """Path parameters from nominal (0) to singular (1), dense near 1 (cond grows like 1/(1-t))."""
+    return np.concatenate([np.linspace(0.0, 0.9, 10), 1.0 - np.logspace(-1.25, -8, 28), [1.0]])
+
+
+def fig3_numbers(g, alphas=(0.0, 30.0)):
+    """cond(J1) and cond(G) (9 x 21) along cspace.condition_along_path, for each alpha."""
+    out = {"nominal": cspace.condition_numbers(cspace.nominal_configuration(g), g), "paths": {}}
+    for a in alphas:
+        ts, j1 = cspace.condition_along_path(g, fig3_ts(), a)
+        gc = [float(np.linalg.cond(cspace.constraint_gradient(cspace.singular_family(g, t, a), g)))
+              for t in ts]
+        out["paths"][a] = {"t": [float(t) for t in ts], "J1": [float(v) for v in j1], "G": gc,
+                           "singular": cspace.condition_numbers(cspace.singular_posture(g, a), g)}
+    return out
+
+
+def draw_posture(ax, c, g, title, side=False):
+    """Top view (x, y) or side view (x, z) of a configuration: load, rods, agents."""
+    agents, nodes = cspace.unpack(c)
+    k = 2 if side else 1
+    tri = np.vstack([nodes, nodes[:1]])
+    ax.plot(tri[:, 0], tri[:, k], color="black", lw=2)
+    z0 = g["joint_z_m"]
+    for i in range(N_AGENTS):
+        j = node_of(i)
+        a = (agents[i, 0], agents[i, 1] if not side else z0)
+        ax.plot([a[0], nodes[j, 0]], [a[1], nodes[j, k]], color="tab:blue" if side_of(i) < 0 else
+                "tab:orange", lw=1.2)
+        ax.plot(*a, "o", ms=7, color="tab:blue" if side_of(i) < 0 else "tab:orange")
+        ax.annotate(str(i), a, textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m]" if side else "y [m]")
+
+
+def fig3_figure(g, numbers, path, dpi=100):
+    import matplotlib.pyplot as plt
+    fig, axs = plt.subplots(2, 2, figsize=(10, 8))
+    draw_posture(axs[0, 0], cspace.singular_posture(g, 0.0), g,
+                 "singular posture (alpha = 0): top view; cond(J1) = %.1e"
+                 % numbers["paths"][0.0]["singular"]["J1"])
+    draw_posture(axs[1, 0], cspace.singular_posture(g, 0.0), g, "side view", side=True)
+    draw_posture(axs[0, 1], cspace.singular_posture(g, 30.0), g,
+                 "reachable singular posture (alpha = 30): cond(J1) = %.1e"
+                 % numbers["paths"][30.0]["singular"]["J1"])
+    ax = axs[1, 1]
+    for a, ls in ((0.0, "-"), (30.0, "--")):
+        p = numbers["paths"][a]
+        d = 1.0 - np.array(p["t"][:-1])  # distance to the singular posture along the path
+        ax.loglog(d, p["J1"][:-1], ls, color="tab:red", label="cond(J1), alpha = %g" % a)
+        ax.loglog(d, p["G"][:-1], ls, color="tab:green", label="cond(grad G, 9x21), alpha = %g" % a)
+    nom = numbers["nominal"]["J1"]
+    ax.plot([1.0], [nom], "ko")
+    ax.annotate("nominal: %.2f" % nom, (1.0, nom), textcoords="offset points", xytext=(8, 8))
+    ax.invert_xaxis()
+    ax.set_xlabel("1 - t along the path (1: nominal, 0: the singular posture)")
+    ax.set_ylabel("condition number")
+    ax.set_title("cond(J1) (Eq. 2) from nominal towards singular, %s\nat t = 1: %.1e (alpha 0), %.1e "
+                 "(alpha 30)" % (g["name"], numbers["paths"][0.0]["J1"][-1], numbers["paths"][30.0]["J1"][-1]),
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    save_png(fig, path, dpi)
+
+
+# --- Section III.B ------------------------------------------------------------------------------
+
+def section_3b_numbers(g):
+    """The K_G ∩ A velocity and the plain Eq. 4 projection at the nominal posture."""
+    c = cspace.nominal_configuration(g)
+    v_d = np.concatenate([cspace.BETA1, np.zeros(3 * 3)])
+    G = cspace.constraint_gradient(c, g)
+    out = {}
+    for name, v in (("KG_cap_A", cspace.section_3b_velocity(c, g)),
+                    ("eq4_KG", cspace.project(v_d, cspace.tangent_basis(c, g)))):
+        agents, nodes = cspace.unpack(v)
+        out[name] = {"agents": agents.tolist(), "nodes": nodes.tolist(),
+                     "speed_ratio": (np.linalg.norm(agents, axis=1) / np.linalg.norm(agents[0])).tolist(),
+                     "max_constraint_rate": float(np.max(np.abs(G @ v)))}
+    return out
+
+
+def section_3b_figure(g, numbers, path, dpi=100):
+    import matplotlib.pyplot as plt
+    c = cspace.nominal_configuration(g)
+    fig, (top, bars) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1.1, 1]})
+    draw_posture(top, c, g, "Sec. III.B at the nominal posture (%s): agent and node velocities "
+                 "(x, y; node v_z in labels)" % g["name"])
+    agents, nodes = cspace.unpack(c)
+    scale = 0.08  # m of arrow per unit of velocity
+    styles = (("KG_cap_A", "tab:green", "projected on K_G ∩ A"), ("eq4_KG", "tab:purple", "plain Eq. 4 on K_G"))
+    for name, colour, label in styles:
+        va, vn = np.array(numbers[name]["agents"]), np.array(numbers[name]["nodes"])
+        top.quiver(np.r_[agents[:, 0], nodes[:, 0]], np.r_[agents[:, 1], nodes[:, 1]],
+                   np.r_[va[:, 0], vn[:, 0]] * scale, np.r_[va[:, 1], vn[:, 1]] * scale, color=colour,
+                   angles="xy", scale_units="xy", scale=1, width=0.004, label=label)
+    for j in range(3):
+        top.annotate("v_z %.2f / %.2f" % (numbers["KG_cap_A"]["nodes"][j][2], numbers["eq4_KG"]["nodes"][j][2]),
+                     nodes[j, :2], textcoords="offset points", xytext=(-30, -14), fontsize=7)
+    top.set_xlim(-0.45, 0.75)
+    top.legend(fontsize=8, loc="lower left")
+    x = np.arange(N_AGENTS)
+    w = 0.2
+    for k, (name, colour, label) in enumerate(styles):
+        va = np.array(numbers[name]["agents"])
+        bars.bar(x + (2 * k - 1.5) * w, va[:, 0], w, color=colour, label=label + ": v_x")
+        bars.bar(x + (2 * k - 0.5) * w, va[:, 1], w, color=colour, alpha=0.35, hatch="//",
+                 label=label + ": v_y")
+    ref = numbers["KG_cap_A"]["agents"][0][0]
+    bars.plot(x[:3] - 1.5 * w, cspace.BETA1[[0, 2, 4]] * ref, "k_", ms=16, mew=2, label="1 : 2 : 3")
+    bars.set_xticks(x, ["agent %d" % i for i in x], fontsize=8)
+    bars.set_ylabel("agent velocity per unit of v_d")
+    r = numbers["eq4_KG"]["speed_ratio"]
+    bars.set_title("speeds 1 : 2 : 3 on K_G ∩ A; plain Eq. 4: 1 : %.2f : %.2f, agents 3-5 move" % (r[1], r[2]),
+                   fontsize=9)
+    bars.legend(fontsize=7)
+    bars.grid(alpha=0.3)
+    fig.tight_layout()
+    save_png(fig, path, dpi)
+
+
+# --- Section IV.B error bound -------------------------------------------------------------------
+
+def bound_formula(b, dv_b, v_b, l):
+    """The paper's chain: h^2 = l^2 - v_b^2, dh = (v_b / h) dv_b, dtheta ~ 4 dh / (3 |b|).
+    Returns (h, dh, dtheta_deg)."""
+    h = math.sqrt(l * l - v_b * v_b)
+    dh = v_b / h * dv_b
+    return h, dh, math.degrees(4.0 * dh / (3.0 * b))
+
+
+def displaced_nodes_tilt(g, dh):
+    """Tilt [deg] of the level triangle's nodes with two raised by dh and one lowered by dh
+    (the paper's worst case, nodes moved vertically only), by the simulator's own normal."""
+    c = cspace.nominal_configuration(g)
+    agents, nodes = cspace.unpack(c)
+    p = Pack(g)
+    p.nx[:], p.ny[:] = list(nodes[:, 0]), list(nodes[:, 1])
+    p.nz[:] = [nodes[0, 2] - dh, nodes[1, 2] + dh, nodes[2, 2] + dh]
+    return p.tilt_deg()
+
+
+def agents_moved_tilt(g, dv_b, spread_deg, low_node=0):
+    """The simulator: a level load with every agent at spread_deg off its radial line; the
+    agents of two nodes step dv_b towards their node's projection (lift), those of `low_node`
+    dv_b away (lower), all at once (Pack.move_agents). Returns (tilt [deg], node dz [m] (3,))."""
+    c = cspace.nominal_configuration(g, spread_deg=spread_deg)
+    agents, nodes = cspace.unpack(c)
+    p = Pack(g)
+    p.set_from_nodes(list(agents[:, 0]), list(agents[:, 1]), [tuple(n) for n in nodes])
+    z0 = p.nz[:]
+    bx, by = p.ax[:], p.ay[:]
+    for i in range(N_AGENTS):
+        j = node_of(i)
+        u = nodes[j, :2] - agents[i]
+        u = u / np.linalg.norm(u) * (dv_b if j != low_node else -dv_b)
+        bx[i] += u[0]
+        by[i] += u[1]
+    if p.move_agents(bx, by) < 1.0:
+        raise RuntimeError("the load could not follow the agents")
+    return p.tilt_deg(), [p.nz[k] - z0[k] for k in range(3)]
+
+
+def bound_numbers(g, spreads=(90.0, 60.0), dvs=None):
+    b, dv, vb, l = (PAPER_BOUND[k] for k in ("b", "dv_b", "v_b", "l"))
+    h, dh, deg = bound_formula(b, dv, vb, l)
+    up = math.sqrt(l * l - (vb - dv) ** 2) - h
+    down = h - math.sqrt(l * l - (vb + dv) ** 2)
+    out = {"inputs": dict(PAPER_BOUND), "h": h, "dh": dh, "formula_deg": deg,
+           "exact_plane_deg": math.degrees(math.atan(4.0 * dh / (3.0 * b))),
+           "nonlinear_dh_up": up, "nonlinear_dh_down": down,
+           "displaced_nodes_deg": displaced_nodes_tilt(g, dh), "simulator": {}}
+    dvs = list(np.linspace(0.0025, 0.02, 8)) if dvs is None else dvs
+    for s in spreads:
+        tilt, dz = agents_moved_tilt(g, dv, s)
+        out["simulator"][s] = {"tilt_deg": tilt, "node_dz": dz,
+                               "low_node_symmetry_deg": [agents_moved_tilt(g, dv, s, k)[0] for k in (1, 2)],
+                               "sweep": [(float(x), agents_moved_tilt(g, float(x), s)[0]) for x in dvs]}
+    out["sweep_formula"] = [(float(x), bound_formula(b, float(x), vb, l)[2]) for x in dvs]
+    return out
+
+
+def bound_figure(numbers, path, dpi=100):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    xs, ys = zip(*numbers["sweep_formula"])
+    ax.plot(np.array(xs) * 100, ys, "k-", label="formula 4 dh / (3 b), dh = (v_b / h) dv_b")
+    for s, m in numbers["simulator"].items():
+        x, y = zip(*m["sweep"])
+        ax.plot(np.array(x) * 100, y, "o--", ms=4,
+                label="simulator: agents %g deg off radial (%s)" % (s, "opposite sides" if s == 90 else "nominal"))
+    ax.axhline(PAPER_BOUND["paper_deg"], color="tab:red", ls=":", label="paper: ~2.6 deg")
+    ax.plot([1.0], [numbers["formula_deg"]], "k*", ms=12, label="formula at dv_b = 1 cm: %.2f deg"
+            % numbers["formula_deg"])
+    ax.set_xlabel("dv_b: each agent's radial error [cm]")
+    ax.set_ylabel("load tilt [deg]")
+    ax.set_title("Sec. IV.B error bound: two nodes up, one down (paper-sim, b = 0.3, v_b = 0.21)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_png(fig, path, dpi)
