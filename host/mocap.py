@@ -340,10 +340,16 @@ def _replay_source(**options):
     return ReplaySource(**options)
 
 
+def _sim_source(**options):
+    from sim_harness.sim_source import SimSource  # the simulator's bodies, no NatNet in between
+    return SimSource(**options)
+
+
 SOURCES = {
     "natnet": NatNetSource,
     "motioncapture": MotionCaptureSource,
     "replay": _replay_source,
+    "sim": _sim_source,
 }
 
 

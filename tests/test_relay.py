@@ -212,3 +212,30 @@ def test_load_as_one_body_gives_its_nodes(tmp_path):
     R = packconfig.default_node_offsets("paper-sim")[0]
     assert math.isclose(r.state.nx[0], 1.0 + R[0] * math.cos(yaw) - R[1] * math.sin(yaw), abs_tol=1e-12)
     assert math.isclose(r.state.nz[2], 0.2, abs_tol=1e-12) and r.tilt_deg < 1e-6
+
+
+def test_sim_source_drives_the_relay(tmp_path):
+    # the simulator as a mocap source: its frames make the relay send each robot its measurement
+    from host.mocap import make_source
+    cfg = make_cfg(tmp_path)
+    cfg.corner_bodies = ["corner0", "corner1", "corner2"]
+    cfg.obstacle_bodies = []
+    src = make_source("sim", scenario="balance", speed=0)
+    src.open()
+    cap = Capture()
+    clock = [0.0]
+    r = rl.Relay(cfg, KEY, sock=cap, now=lambda: clock[0])  # on the simulation's clock
+    n = 0
+    while n < 100:
+        snap = src.poll(0.0)
+        if snap is None:
+            break
+        clock[0] = snap.time_s
+        r.on_snapshot(snap._replace(received_s=snap.time_s))
+        n += 1
+    src.close()
+    assert n == 100 and r.pack_stop is None
+    for i in range(6):
+        got = decoded(cap, 6000 + i)
+        assert len(got) == 100 and all(k == wire.MEASUREMENT for k, _ in got)
+    assert r.tilt_deg < 10.0 + 1e-6
