@@ -7,7 +7,7 @@ import pathlib
 import sys
 
 from host import fleet
-from sim_harness import figures
+from sim_harness import courses, figures
 
 
 class PackError(Exception):
@@ -396,6 +396,8 @@ COMMANDS = {
     "estop": fleet.COMMANDS["estop"],
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
+    "courses": (courses.do_courses, courses.add_courses,
+                "the generated obstacle-course benchmark: success per controller and course family"),
     "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
