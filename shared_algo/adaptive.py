@@ -1,0 +1,158 @@
+# `trim`: a communication-free balancer that learns online how its own node's height responds
+# to its own motion and moves down the height error along that estimate. It sees only its own
+# Measurement, like the toggle, and keeps the toggle's obstacle, goal, compression and speed
+# terms (ToggleController._field).
+#
+# Only radial motion matters: with the other agents still, an agent moving around its node's
+# floor projection at a fixed distance keeps its rod's length, so nothing moves; to first order
+# an agent changes its node's height only by its motion along v_b. One number is learned:
+#   g = dz / ds,  ds = own displacement towards the node's projection [m], dz = node rise [m].
+# The partner usually moves with us, so g is the pair's ("team") gain, the one the approach
+# law needs. With 2 mm of height noise one 50 Hz step (under 2 mm of motion) says little, so:
+# - ds comes from the last command and the time between measurements (a lost packet: the robot
+#   held that velocity, up to hold_s); the goal term is left out, being the same for every agent
+#   (goal minus load centre) and so moving the pack rigidly;
+# - scalar RLS with forgetting trim_forget on dz = g ds, a fixed prior g0 (Sec. IV.B: towards
+#   the projection lifts) of weight trim_prior_w; differences of noisy heights telescope, so
+#   the estimate's error falls like 1/N over a window, not 1/sqrt(N);
+# - the direction belief leaves the prior only when g < -trim_flip with trim_evidence of
+#   excitation, and returns as soon as g > -trim_back: partners who disagree see small gains of
+#   opposite sign, and the one that left the prior goes back (no flip on one noisy step);
+# - a height change own motion cannot explain (trim_jump: a push) restarts the estimate;
+# - approach: inward speed (err / trim_tau) / |g|, at most trim_speed; stop band with hysteresis
+#   (rest inside z_tol / 2, move again outside z_tol).
+# Tried and left out (no gain on the tuning seed): a height filter (it lags a node that falls
+# because the partner is held back by an obstacle, and the pack then failed the obstacle course),
+# a dither (one step's dither displacement is far below the noise), a drift term for the others.
+
+import math
+
+from shared_algo.controller import ToggleController
+
+# Parameters of this controller (read from the params dict when present, else these).
+DEFAULTS = {
+    "trim_speed": 0.10,     # balancing speed [m/s]
+    "trim_tau": 0.05,       # time constant of the approach to the desired height [s]
+    "trim_forget": 0.95,    # RLS forgetting factor per measurement
+    "trim_prior": 0.5,      # prior team gain g0 [m/m]
+    "trim_prior_w": 1e-5,   # weight of the prior [m^2] (~2.5 steps of 2 mm)
+    "trim_gmin": 0.2,       # |g| floor of the approach law [m/m]
+    "trim_flip": 0.3,       # believe "towards lowers" once g < -trim_flip [m/m] ...
+    "trim_back": 0.15,      # ... and return to "towards lifts" once g > -trim_back [m/m]
+    "trim_evidence": 2e-5,  # ... leaving the prior only with this much sum of ds^2 [m^2]
+    "trim_jump": 0.02,      # a height change this far from the prediction is not own doing [m]
+    "trim_rest": 0.5,       # rest once |err| < trim_rest * z_tol ...
+    "trim_wake": 1.0,       # ... and move again once |err| > trim_wake * z_tol
+    "hold_s": 0.25,         # a robot holds its last velocity this long without a packet [s]
+}
+
+
+class TrimController(ToggleController):
+    """step(m) -> (vx, vy) world-frame velocity [m/s].
+    g      estimated team gain: node rise per metre of own motion towards the node projection
+    lifts  direction belief (+1: towards the projection lifts); flips counts its changes
+    delta  +1 / -1 moving towards / away from the projection, 0 at rest
+    """
+
+    name = "trim"
+
+    def set_params(self, p):
+        ToggleController.set_params(self, p)
+        d = DEFAULTS
+        self.speed = p.get("trim_speed", d["trim_speed"])
+        self.tau = p.get("trim_tau", d["trim_tau"])
+        self.lam = p.get("trim_forget", d["trim_forget"])
+        self.g0 = p.get("trim_prior", d["trim_prior"])
+        self.w0 = p.get("trim_prior_w", d["trim_prior_w"])
+        self.gmin = p.get("trim_gmin", d["trim_gmin"])
+        self.gflip = p.get("trim_flip", d["trim_flip"])
+        self.gback = p.get("trim_back", d["trim_back"])
+        self.evidence = p.get("trim_evidence", d["trim_evidence"])
+        self.jump = p.get("trim_jump", d["trim_jump"])
+        self.hold = p.get("hold_s", d["hold_s"])
+        self.rest_tol = p.get("trim_rest", d["trim_rest"]) * self.z_tol
+        self.wake_tol = p.get("trim_wake", d["trim_wake"]) * self.z_tol
+
+    def reset(self):
+        ToggleController.reset(self)
+        self.g = self.g0
+        self.sxx = 0.0  # forgetting sums of ds^2 and ds * dz
+        self.sxy = 0.0
+        self.t_prev = 0.0
+        self.started = False
+        self.resting = False
+        self.vx = self.vy = 0.0  # last command less its goal term [m/s]
+        self.ux = self.uy = 0.0  # unit vector to the node projection at the last command
+        self.jumps = 0
+
+    def _learn(self, z, t):
+        gap = t - self.t_prev
+        if gap > self.hold:
+            gap = self.hold
+        elif gap < 0.0:
+            gap = 0.0
+        ds = (self.vx * self.ux + self.vy * self.uy) * gap
+        dz = z - self.prev_z
+        if abs(dz - self.g * ds) > self.jump:  # pushed, or the load moved on its own
+            self.sxx = self.sxy = 0.0
+            self.jumps += 1
+            return
+        lam = self.lam
+        self.sxx = lam * self.sxx + ds * ds
+        self.sxy = lam * self.sxy + ds * dz
+        self.g = (self.sxy + self.w0 * self.g0) / (self.sxx + self.w0)
+
+    def step(self, m):
+        z = m.node_z
+        if self.started:
+            self._learn(z, m.t)
+        self.started = True
+        self.prev_z = z
+        self.t_prev = m.t
+        g = self.g
+        if self.lifts > 0:
+            if g < -self.gflip and self.sxx > self.evidence:
+                self.lifts = -1
+                self.flips += 1
+        elif g > -self.gback:
+            self.lifts = 1
+            self.flips += 1
+        err = self.node_z - z
+        aerr = abs(err)
+        if self.resting:
+            if aerr > self.wake_tol:
+                self.resting = False
+        elif aerr < self.rest_tol:
+            self.resting = True
+        bx = m.node_dx
+        by = m.node_dy
+        bd = math.sqrt(bx * bx + by * by)
+        if bd > 1e-9:
+            bx /= bd
+            by /= bd
+        else:
+            bx = by = 0.0
+        want = 0
+        bvx = bvy = 0.0
+        self.delta = 0
+        if not self.resting:
+            want = 1 if err > 0.0 else -1
+            ga = g * self.lifts
+            if ga < self.gmin:
+                ga = self.gmin
+            u = err / (ga * self.tau)  # own inward speed for a rise of err / tau [m/s]
+            sp = self.speed
+            if u > sp:
+                u = sp
+            elif u < -sp:
+                u = -sp
+            u *= self.lifts
+            self.delta = 1 if u > 0.0 else -1
+            bvx = u * bx
+            bvy = u * by
+        vx, vy = self._field(m, want, bvx, bvy)
+        self.vx = vx - self.gvx
+        self.vy = vy - self.gvy
+        self.ux = bx
+        self.uy = by
+        return vx, vy

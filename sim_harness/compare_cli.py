@@ -1,0 +1,95 @@
+"""`pack compare`: the handler pair host/cli.py wires into its COMMANDS table:
+
+    "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
+"""
+
+import json
+import pathlib
+
+
+def _list(text, kind, what):
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            out.append(kind(part))
+        except ValueError:
+            raise ValueError("%s: %r is not a %s" % (what, part, "number" if kind is float else "name")) from None
+    if not out:
+        raise ValueError("%s: empty list" % what)
+    return out
+
+
+def do_compare(args):
+    from host.cli import PackError
+    from shared_algo.params import PRESETS
+    from sim_harness import compare, runner
+    from sim_harness.placement import PLACEMENTS
+    try:
+        controllers = _list(args.controllers, str, "--controllers")
+        noise = _list(args.noise_mm, float, "--noise-mm")
+        loss = _list(args.loss, float, "--loss")
+        placements = _list(args.placement, str, "--placement")
+    except ValueError as e:
+        raise PackError(str(e)) from None
+    known = runner.controller_names()
+    for c in controllers:
+        if c not in known:
+            raise PackError("--controllers: unknown controller %r (known: %s)" % (c, ", ".join(known)))
+    for p in placements:
+        if p not in PLACEMENTS:
+            raise PackError("--placement: unknown placement %r (known: %s)" % (p, ", ".join(PLACEMENTS)))
+    if args.preset not in PRESETS:
+        raise PackError("--preset: unknown preset %r (known: %s)" % (args.preset, ", ".join(sorted(PRESETS))))
+    if any(not 0.0 <= n <= 100.0 for n in noise):
+        raise PackError("--noise-mm: each value must be in [0, 100]")
+    if any(not 0.0 <= x < 1.0 for x in loss):
+        raise PackError("--loss: each value must be in [0, 1)")
+    if args.trials < 1 or args.workers < 0:
+        raise PackError("--trials must be at least 1 and --workers at least 0")
+    if args.push_cm < 0.0 or (args.push_cm > 0.0 and not 0.0 < args.push_at_s < args.horizon_s):
+        raise PackError("--push-cm must be >= 0 and --push-at-s inside the horizon")
+    try:
+        rep = compare.run_compare(controllers, args.trials, noise_mm=noise, loss=loss,
+                                  placements=placements, seed=args.seed, workers=args.workers or None,
+                                  preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
+                                  push_cm=args.push_cm, push_at_s=args.push_at_s,
+                                  progress=not args.quiet, keep_trials=bool(args.trials_json))
+    except ValueError as e:
+        raise PackError(str(e)) from None
+    detail = rep.pop("trials_detail", None)
+    path = pathlib.Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rep, indent=2, default=float) + "\n")
+    if detail is not None:
+        tj = pathlib.Path(args.trials_json)
+        tj.parent.mkdir(parents=True, exist_ok=True)
+        tj.write_text(json.dumps(detail, default=float) + "\n")
+    print("%d trials per cell, seed %d, %s, %.0f deg tilt, %.0f s horizon; %.1f s wall on %d workers"
+          % (rep["trials"], rep["seed"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["wall_s"],
+             rep["workers"]))
+    print(compare.table(rep))
+    print("wrote %s%s" % (path, ", " + args.trials_json if detail is not None else ""))
+    return 0
+
+
+def add_compare(p):
+    p.add_argument("--controllers", default="toggle,trim,oracle",
+                   help="comma-separated controller names (default: toggle,trim,oracle)")
+    p.add_argument("--trials", type=int, default=1000, help="trials per cell (default 1000)")
+    p.add_argument("--noise-mm", default="0,1,2", help="height noise std values [mm] (default 0,1,2)")
+    p.add_argument("--loss", default="0,0.1,0.3", help="packet loss probabilities (default 0,0.1,0.3)")
+    p.add_argument("--placement", default="nominal,wide", help="start placements (default nominal,wide)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    p.add_argument("--preset", default="paper-sim")
+    p.add_argument("--tilt-deg", type=float, default=10.0)
+    p.add_argument("--horizon-s", type=float, default=15.0)
+    p.add_argument("--push-cm", type=float, default=0.0,
+                   help="disturbance: push two agents this far mid-run (0: none; the lab test: 5)")
+    p.add_argument("--push-at-s", type=float, default=5.0, help="when the push comes [s]")
+    p.add_argument("--json", default="out/compare.json")
+    p.add_argument("--trials-json", help="also write every trial's summary here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")

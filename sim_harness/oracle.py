@@ -1,0 +1,253 @@
+"""`oracle`: the full-information yardstick (host only; it cannot run on a robot).
+
+It sees the whole pack state. It finds the level configuration at the desired node height z_d
+that needs the smallest largest agent move, and drives every agent straight there.
+
+The level load at height z_d: every node at z_d, so every rod has the same horizontal reach
+r = sqrt(L^2 - (z_d - joint_z)^2) from its node's floor projection P_j. The level triangle's
+pose (x, y, yaw) is free; agent i keeps its angle around its node's projection, so its target
+is the nearest point of the circle of radius r around P_j:
+
+    T_i = P_j + r * unit(a_i - P_j),   |a_i - T_i| = | |a_i - P_j| - r |
+
+and the plan minimises max_i | |a_i - P_j(x, y, yaw)| - r | over the pose (Nelder-Mead with
+restarts, pure Python), subject to the agents' footprints staying CLEARANCE_M apart all along
+their straight paths (a penalty; the closest approach of two agents moving in step is closed
+form). The targets are one level assembly (edges
+rigid, every rod at length L), so when the agents arrive the kinematics carry the load there.
+
+Motion (`mode`): "together" (default): agent i moves at v_max * d_i / d_max, so all arrive
+together at d_max / v_max and the pack moves along the straight line between the two
+configurations; "each": every agent at v_max until it arrives. Commands are recomputed every tick
+from the true state towards the fixed targets (the last step lands exactly), and the plan is
+redone when an agent is found more than REPLAN_M from where its last command would have taken it
+(a push). The oracle's commands go through the same packet loss as everyone's (a lost packet:
+the robot holds its last velocity); it does not see measurement noise (it has the true state).
+"""
+
+import math
+
+CLEARANCE_M = 0.01    # footprints at least this far apart all along the planned paths [m]
+PENALTY = 10.0        # objective cost per metre of missing clearance
+REPLAN_M = 0.005      # an agent this far from where its last command took it: plan again [m]
+ARRIVED_M = 1e-6      # closer than this to its target an agent stops [m]
+MODES = ("together", "each")
+
+
+def level_nodes(geometry, x, y, yaw):
+    """Floor projections [(x, y)] of the level triangle's nodes for pose (x, y, yaw); node j at
+    angle yaw + pi/2 + 2 pi j / 3 around the centre, as placement.load_nodes orders them."""
+    R = geometry["circumradius_m"]
+    out = []
+    for j in range(3):
+        a = yaw + math.pi / 2 + 2 * math.pi * j / 3
+        out.append((x + R * math.cos(a), y + R * math.sin(a)))
+    return out
+
+
+def level_reach(geometry, z_d):
+    """Horizontal rod reach r [m] of a node at height z_d."""
+    L = geometry["rod_m"]
+    rise = z_d - geometry["joint_z_m"]
+    if not 0.0 < rise < L:
+        raise ValueError("node height %.3f m cannot be reached by %.3f m rods" % (z_d, L))
+    return math.sqrt(L * L - rise * rise)
+
+
+def targets_for(geometry, r, ax, ay, q):
+    """Each agent's target for pose q: the nearest point of its node's level rod circle."""
+    P = level_nodes(geometry, q[0], q[1], q[2])
+    tx = [0.0] * 6
+    ty = [0.0] * 6
+    for i in range(6):
+        px, py = P[i >> 1]
+        dx = ax[i] - px
+        dy = ay[i] - py
+        d = math.hypot(dx, dy)
+        if d < 1e-12:
+            tx[i], ty[i] = px + r, py
+        else:
+            tx[i], ty[i] = px + r * dx / d, py + r * dy / d
+    return tx, ty
+
+
+def worst_move(geometry, r, ax, ay, q):
+    """max_i | |a_i - P_j(q)| - r | for pose q = (x, y, yaw) [m]: the largest agent move."""
+    P = level_nodes(geometry, q[0], q[1], q[2])
+    w = 0.0
+    for i in range(6):
+        px, py = P[i >> 1]
+        d = abs(math.hypot(ax[i] - px, ay[i] - py) - r)
+        if d > w:
+            w = d
+    return w
+
+
+def path_clearance(ax, ay, tx, ty, radius):
+    """Smallest footprint-to-footprint distance [m] of any two agents while all move straight
+    from (ax, ay) to (tx, ty), arriving together (positions a + s (t - a), s in [0, 1])."""
+    best = math.inf
+    for i in range(6):
+        for k in range(i + 1, 6):
+            px = ax[i] - ax[k]
+            py = ay[i] - ay[k]
+            ux = (tx[i] - ax[i]) - (tx[k] - ax[k])
+            uy = (ty[i] - ay[i]) - (ty[k] - ay[k])
+            uu = ux * ux + uy * uy
+            s = -(px * ux + py * uy) / uu if uu > 0.0 else 0.0
+            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+            d = math.hypot(px + s * ux, py + s * uy)
+            if d < best:
+                best = d
+    return best - 2.0 * radius
+
+
+def _nelder_mead(f, x0, steps, iters=400, tol=1e-10):
+    n = len(x0)
+    pts = [list(x0)]
+    for k in range(n):
+        p = list(x0)
+        p[k] += steps[k]
+        pts.append(p)
+    vals = [f(p) for p in pts]
+    for _ in range(iters):
+        order = sorted(range(n + 1), key=vals.__getitem__)
+        pts = [pts[k] for k in order]
+        vals = [vals[k] for k in order]
+        if vals[-1] - vals[0] < tol and max(abs(pts[-1][k] - pts[0][k]) for k in range(n)) < 1e-9:
+            break
+        c = [sum(p[k] for p in pts[:-1]) / n for k in range(n)]
+        worst = pts[-1]
+        xr = [c[k] + (c[k] - worst[k]) for k in range(n)]
+        fr = f(xr)
+        if fr < vals[0]:
+            xe = [c[k] + 2.0 * (c[k] - worst[k]) for k in range(n)]
+            fe = f(xe)
+            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < vals[-2]:
+            pts[-1], vals[-1] = xr, fr
+        else:
+            xc = [c[k] + 0.5 * (worst[k] - c[k]) for k in range(n)]
+            fc = f(xc)
+            if fc < vals[-1]:
+                pts[-1], vals[-1] = xc, fc
+            else:  # shrink towards the best
+                b = pts[0]
+                pts = [b] + [[b[k] + 0.5 * (p[k] - b[k]) for k in range(n)] for p in pts[1:]]
+                vals = [vals[0]] + [f(p) for p in pts[1:]]
+    k = min(range(n + 1), key=vals.__getitem__)
+    return pts[k], vals[k]
+
+
+def current_pose(pack):
+    """Pose (x, y, yaw) of the load's floor projection: centroid and mean node angle."""
+    cx = sum(pack.nx) / 3.0
+    cy = sum(pack.ny) / 3.0
+    sx = sy = 0.0
+    for j in range(3):
+        a = math.atan2(pack.ny[j] - cy, pack.nx[j] - cx) - math.pi / 2 - 2 * math.pi * j / 3
+        sx += math.cos(a)
+        sy += math.sin(a)
+    return cx, cy, math.atan2(sy, sx)
+
+
+def plan(geometry, z_d, ax, ay, start_pose, restarts=4):
+    """The level pose q = (x, y, yaw) at node height z_d needing the smallest largest agent
+    move, from agents (ax, ay); returns (q, targets [(x, y)] x6, largest move [m])."""
+    r = level_reach(geometry, z_d)
+    R = geometry["circumradius_m"]
+    radius = geometry["agent_radius_m"]
+    start_gap = path_clearance(ax, ay, ax, ay, radius)
+    need = min(CLEARANCE_M, start_gap)  # never ask for more room than the agents have now
+
+    def f(p):  # yaw is scaled by R inside the search so all three coordinates are metres
+        q = (p[0], p[1], p[2] / R)
+        w = worst_move(geometry, r, ax, ay, q)
+        tx, ty = targets_for(geometry, r, ax, ay, q)
+        gap = path_clearance(ax, ay, tx, ty, radius)
+        if gap < need:
+            w += PENALTY * (need - gap)
+        return w
+    best = [start_pose[0], start_pose[1], start_pose[2] * R]
+    fb = f(best)
+    step = 0.02
+    for _ in range(restarts):
+        p, v = _nelder_mead(f, best, (step, step, step))
+        if v < fb - 1e-12:
+            best, fb = p, v
+        step *= 0.25
+    q = (best[0], best[1], best[2] / R)
+    tx, ty = targets_for(geometry, r, ax, ay, q)
+    return q, list(zip(tx, ty)), worst_move(geometry, r, ax, ay, q)
+
+
+class Oracle:
+    """The host-only full-information reference. step_full(pack, t) -> [vx0, vy0, ..., vy5]
+    world-frame velocities [m/s] for all six agents, from the true state."""
+
+    name = "oracle"
+    full_state = True
+    flips = 0
+
+    def __init__(self, geometry, params, mode="together", dt=0.02):
+        if mode not in MODES:
+            raise ValueError("oracle mode must be one of %s" % ", ".join(MODES))
+        self.geometry = geometry
+        self.z_d = params["node_z"]
+        self.v_max = params["v_max"]
+        self.mode = mode
+        self.dt = dt
+        self.out = [0.0] * 12
+        self.reset()
+
+    def reset(self):
+        self.targets = None
+        self.pose = None
+        self.plans = 0
+        self.planned_move_m = None  # largest move of the first plan [m]
+        self._expect = None
+
+    def _plan(self, pack):
+        start = self.pose if self.pose is not None else current_pose(pack)
+        self.pose, self.targets, worst = plan(self.geometry, self.z_d, pack.ax, pack.ay, start)
+        if self.planned_move_m is None:
+            self.planned_move_m = worst
+        self.plans += 1
+
+    def step_full(self, pack, t=0.0):
+        ax, ay = pack.ax, pack.ay
+        if self.targets is None:
+            self._plan(pack)
+        elif self._expect is not None:
+            ex = self._expect
+            for i in range(6):
+                if abs(ax[i] - ex[2 * i]) > REPLAN_M or abs(ay[i] - ex[2 * i + 1]) > REPLAN_M:
+                    self._plan(pack)
+                    break
+        T = self.targets
+        dist = [math.hypot(T[i][0] - ax[i], T[i][1] - ay[i]) for i in range(6)]
+        dmax = max(dist)
+        out = self.out
+        vmax = self.v_max
+        dt = self.dt
+        for i in range(6):
+            d = dist[i]
+            if d < ARRIVED_M:
+                out[2 * i] = out[2 * i + 1] = 0.0
+                continue
+            v = vmax * d / dmax if self.mode == "together" else vmax
+            if v * dt > d:
+                v = d / dt  # land on the target this tick
+            out[2 * i] = v * (T[i][0] - ax[i]) / d
+            out[2 * i + 1] = v * (T[i][1] - ay[i]) / d
+        self._expect = [ax[i // 2] + out[i] * dt if i % 2 == 0 else ay[i // 2] + out[i] * dt
+                        for i in range(12)]
+        return out
+
+
+HOST_CONTROLLERS = {"oracle": Oracle}
+
+
+def make_host_controller(name, sc):
+    """A host-only controller (full state) for scenario sc by name."""
+    return HOST_CONTROLLERS[name](sc.geometry, sc.controller_params(), dt=1.0 / sc.rate_hz)

@@ -1,0 +1,148 @@
+"""`pack compare` and the oracle: the plan is the min-max level configuration and a real
+assembly, the oracle runs by name and levels the load, compare runs identical trials for every
+controller and reports the table, the push disturbance, the wide placement, the CLI."""
+import argparse
+import json
+import math
+import random
+
+import pytest
+
+from sim_harness import compare, compare_cli, montecarlo, oracle, runner
+from sim_harness.kinematics import Pack
+from sim_harness.placement import PLACEMENTS, start_configuration
+
+
+def _start(seed=3, placement="nominal"):
+    sc = montecarlo.study_scenario(placement=placement)
+    return sc, start_configuration(sc, random.Random(seed))
+
+
+def test_plan_is_the_min_max_level_pose():
+    sc, st = _start()
+    g = sc.geometry
+    z_d = sc.controller_params()["node_z"]
+    q, targets, worst = oracle.plan(g, z_d, st.ax, st.ay, oracle.current_pose(st.pack))
+    r = oracle.level_reach(g, z_d)
+    # no pose on a fine grid around the plan does better (the plan is a local min-max)
+    best = math.inf
+    for dx in range(-4, 5):
+        for dy in range(-4, 5):
+            for dw in range(-4, 5):
+                p = (q[0] + 0.002 * dx, q[1] + 0.002 * dy, q[2] + 0.005 * dw)
+                best = min(best, oracle.worst_move(g, r, st.ax, st.ay, p))
+    assert worst <= best + 1e-9
+    # every agent's move is | |a - P| - r | and the largest is `worst`
+    moves = [math.hypot(t[0] - st.ax[i], t[1] - st.ay[i]) for i, t in enumerate(targets)]
+    assert math.isclose(max(moves), worst, abs_tol=1e-12)
+    # the targets are one level assembly at z_d: all nine constraints hold
+    P = oracle.level_nodes(g, *q)
+    pack = Pack(g)
+    pack.set_from_nodes([t[0] for t in targets], [t[1] for t in targets], [(x, y, z_d) for x, y in P])
+    assert pack.worst_residual() < 1e-12 and pack.tilt_deg() < 1e-9
+
+
+def test_plan_keeps_the_agents_apart_on_their_way():
+    sc, st = _start(5, "wide")
+    g = sc.geometry
+    z_d = sc.controller_params()["node_z"]
+    _, targets, _ = oracle.plan(g, z_d, st.ax, st.ay, oracle.current_pose(st.pack))
+    gap = oracle.path_clearance(st.ax, st.ay, [t[0] for t in targets], [t[1] for t in targets],
+                                g["agent_radius_m"])
+    assert gap >= min(oracle.CLEARANCE_M, oracle.path_clearance(st.ax, st.ay, st.ax, st.ay,
+                                                                g["agent_radius_m"])) - 1e-6
+
+
+def test_oracle_by_name_levels_the_load():
+    sc = montecarlo.study_scenario(horizon_s=2.0)
+    r = runner.run(sc, controller="oracle", seed=montecarlo.trial_seed(1, 0))
+    m = r.metrics
+    assert m.failures() == [], m.failures()
+    assert m.final_tilt_deg < 1e-6 and m.node_height_error_m < 1e-9
+    o = r.controllers[0]
+    assert o.name == "oracle" and o.plans == 1
+    # straight at full speed, all arriving together: level after largest move / v_max
+    v_max = sc.controller_params()["v_max"]
+    assert m.first_below_s <= o.planned_move_m / v_max + 0.02
+    assert "oracle" in runner.controller_names() and "trim" in runner.controller_names()
+    with pytest.raises(ValueError):
+        runner.run(sc, controller="no-such-controller")
+
+
+def test_every_controller_gets_the_same_start():
+    sc = montecarlo.study_scenario(horizon_s=0.5, noise_height_m=0.002, loss=0.3)
+    seed = montecarlo.trial_seed(7, 1)
+    runs = [runner.run(sc, controller=c, seed=seed) for c in ("toggle", "trim", "oracle")]
+    assert runs[0].start.ax == runs[1].start.ax == runs[2].start.ax
+    assert runs[0].trace.agents[0] == runs[2].trace.agents[0]
+
+
+def test_wide_placement_spreads_the_agents():
+    _, st = _start(2, "wide")
+    lo, hi = PLACEMENTS["wide"][0] - PLACEMENTS["wide"][1], sum(PLACEMENTS["wide"])
+    assert all(lo <= s <= hi for s in st.spreads)
+    # nominal draws exactly what the default study draws
+    a = start_configuration(montecarlo.study_scenario(), random.Random(4))
+    b = start_configuration(montecarlo.study_scenario(placement="nominal"), random.Random(4))
+    assert a.ax == b.ax and a.spreads == b.spreads
+
+
+def test_compare_grid_and_table():
+    rep = compare.run_compare(["toggle", "trim", "oracle"], 3, noise_mm=(0.0, 2.0), loss=(0.1,),
+                              placements=("nominal", "wide"), seed=2, workers=2, horizon_s=3.0,
+                              progress=False)
+    assert len(rep["cells"]) == 2 * 1 * 2 * 3
+    for c in rep["cells"]:
+        assert c["trials"] == 3 and 0.0 <= c["success_rate"] <= 1.0
+        for k in ("below_2deg_s", "stays_below_s", "node_error_end_mm", "travel_m"):
+            assert set(c[k]) >= {"median", "p95"}
+        if c["controller"] == "oracle":
+            assert c["ratio_below_to_oracle"] == 1.0 and c["success_rate"] == 1.0
+    text = compare.table(rep)
+    assert text.count("\n") == len(rep["cells"]) + 1 and "oracle" in text
+    with pytest.raises(ValueError):
+        compare.run_compare(["toggle", "nope"], 1, progress=False)
+
+
+def test_push_is_recovered_from():
+    sc = montecarlo.study_scenario(horizon_s=3.0, noise_height_m=0.002, loss=0.1)
+    for name in ("trim", "oracle"):
+        _, _, _, s = compare.trial((0, name, sc, 1, 0, 5.0, 1.5))
+        assert s["push_applied"] and len(s["pushed"]) == 2 and s["push_frac"] == 1.0
+        assert s["recovery_s"] is not None and s["recovery_s"] < 1.0, s
+        assert s["success"], s["failures"]
+
+
+def test_push_keeps_the_two_pushed_agents_apart():
+    # trial 333 of seed 1, wide: agents 3 and 4 (neighbouring nodes) are both pushed outwards,
+    # towards each other; the second push must see where the first one went
+    sc = montecarlo.study_scenario(horizon_s=1.2, noise_height_m=0.002, loss=0.1, placement="wide")
+    _, _, _, s = compare.trial((0, "trim", sc, 1, 333, 5.0, 1.0))
+    assert s["push_applied"] and "collision" not in s["failures"], s
+
+
+def _cli(argv):
+    ap = argparse.ArgumentParser()
+    compare_cli.add_compare(ap)
+    return compare_cli.do_compare(ap.parse_args(argv))
+
+
+def test_cli_writes_the_report(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    rc = _cli(["--trials", "2", "--noise-mm", "2", "--loss", "0.1", "--placement", "nominal",
+               "--horizon-s", "2", "--workers", "1", "--quiet", "--json", str(out)])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert [c["controller"] for c in rep["cells"]] == ["toggle", "trim", "oracle"]
+    assert "xo.b" in capsys.readouterr().out
+
+
+def test_cli_errors_are_one_line():
+    from host.cli import PackError
+    for argv, what in ((["--controllers", "toggle,bogus"], "unknown controller"),
+                       (["--placement", "sideways"], "unknown placement"),
+                       (["--noise-mm", "two"], "not a number"),
+                       (["--loss", "1.5"], "--loss")):
+        with pytest.raises(PackError) as e:
+            _cli(argv + ["--trials", "1", "--quiet"])
+        assert what in str(e.value) and "\n" not in str(e.value)
