@@ -8,6 +8,7 @@ import sys
 
 from host import fleet
 from sim_harness import courses, figures
+from sim_harness.compare_cli import add_compare, do_compare
 
 
 class PackError(Exception):
@@ -84,13 +85,13 @@ def add_scenarios(p):
 # ---- montecarlo --------------------------------------------------------------------------
 def do_montecarlo(args):
     from sim_harness import montecarlo, plots
-    from shared_algo.controller import CONTROLLERS
     from shared_algo.params import PRESETS
+    from sim_harness.runner import controller_names
     if args.preset not in PRESETS:
         raise PackError("--preset: unknown preset %r (known: %s)" % (args.preset, ", ".join(sorted(PRESETS))))
-    if args.controller not in CONTROLLERS:
+    if args.controller not in controller_names():
         raise PackError("--controller: unknown controller %r (known: %s)"
-                        % (args.controller, ", ".join(sorted(CONTROLLERS))))
+                        % (args.controller, ", ".join(controller_names())))
     if args.trials < 1 or args.workers < 0:
         raise PackError("--trials must be at least 1 and --workers at least 0")
     sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
@@ -396,6 +397,7 @@ COMMANDS = {
     "estop": fleet.COMMANDS["estop"],
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
+    "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
     "courses": (courses.do_courses, courses.add_courses,
                 "the generated obstacle-course benchmark: success per controller and course family"),
     "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),

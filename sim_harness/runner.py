@@ -132,6 +132,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     if trace is not None:
         trace.add(0.0, tilt, pack)
     noisy = sc.noise_height_m > 0.0 or sc.noise_position_m > 0.0
+    cos_h = [math.cos(h) for h in headings]
+    sin_h = [math.sin(h) for h in headings]
     new_ax = [0.0] * N_AGENTS
     new_ay = [0.0] * N_AGENTS
     for step in range(1, n_steps + 1):
@@ -157,8 +159,12 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                     vx = full[2 * i]
                     vy = full[2 * i + 1]
                 # the robot's wheels: world velocity -> body frame -> wheel speeds, clamped
-                h = headings[i]
-                bx, by = omni.world_to_body(vx, vy, h)
+                # omni.world_to_body with the heading's cos and sin computed once (headings
+                # do not change in the simulator): the same floats, fewer calls per tick
+                c = cos_h[i]
+                sn = sin_h[i]
+                bx = c * vx + sn * vy
+                by = c * vy - sn * vx
                 wheels.inverse(bx, by, 0.0, wheel_out)
                 s = wheels.limit(wheel_out)
                 vel[2 * i] = vx * s

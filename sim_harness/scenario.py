@@ -176,10 +176,10 @@ def _validate(sc, source):
     if sc.preset not in algo_params.PRESETS:
         raise ScenarioError("%s: preset: unknown preset %r (known: %s)"
                             % (source, sc.preset, ", ".join(sorted(algo_params.PRESETS))))
-    from shared_algo.controller import CONTROLLERS
-    if sc.controller not in CONTROLLERS:
+    from sim_harness.runner import controller_names
+    if sc.controller not in controller_names():
         raise ScenarioError("%s: controller.name: unknown controller %r (known: %s)"
-                            % (source, sc.controller, ", ".join(sorted(CONTROLLERS))))
+                            % (source, sc.controller, ", ".join(controller_names())))
     bounds = [("start.tilt_deg", sc.tilt_deg, 0.0, 45.0), ("sim.duration_s", sc.duration_s, 1e-3, 3600.0),
               ("sim.rate_hz", sc.rate_hz, 1.0, 1000.0), ("sim.sensor_range_m", sc.sensor_range_m, 0.0, 10.0),
               ("sim.noise_height_m", sc.noise_height_m, 0.0, 0.1), ("sim.noise_position_m", sc.noise_position_m, 0.0, 0.1),
