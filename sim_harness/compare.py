@@ -17,14 +17,13 @@ stays, below 2 degrees (and until it is first below again).
 """
 
 import math
-import multiprocessing
 import os
 import random
 import statistics
 import time
 
 from shared_algo.params import side_of
-from sim_harness import montecarlo, runner
+from sim_harness import montecarlo, parallel, runner
 from sim_harness.metrics import TILT_BOUND_DEG
 from sim_harness.placement import PLACEMENTS
 
@@ -190,27 +189,9 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
     workers = workers or os.cpu_count() or 1
     results = {}
     t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs), unit="trial", desc="compare")
-    pool = None
-    if workers == 1:
-        it = map(trial, jobs)
-    else:
-        pool = multiprocessing.get_context("fork").Pool(workers)
-        it = pool.imap_unordered(trial, jobs, chunksize=max(1, min(64, len(jobs) // (workers * 16))))
-    try:
-        for ci, name, k, s in it:
-            results.setdefault((ci, name), [None] * trials)[k] = s
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        if bar is not None:
-            bar.close()
+    chunk = max(1, min(64, len(jobs) // (workers * 16)))
+    for ci, name, k, s in parallel.imap(trial, jobs, workers, progress, desc="compare", chunksize=chunk):
+        results.setdefault((ci, name), [None] * trials)[k] = s
     wall = time.perf_counter() - t0
     rows = []
     detail = []

@@ -42,7 +42,6 @@ down (below half the desired height) by the agents that kept going.
 import argparse
 import dataclasses
 import math
-import multiprocessing
 import os
 import random
 import statistics
@@ -50,7 +49,7 @@ import time
 
 from shared_algo.params import N_AGENTS, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
-from sim_harness import montecarlo, runner
+from sim_harness import montecarlo, parallel, runner
 from sim_harness.placement import PlacementError, start_configuration
 from sim_harness.scenario import Scenario
 
@@ -449,26 +448,8 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
     jobs = [(k, c, name) for name in controllers for k, c in enumerate(courses)]
     rows = {}
     t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs), unit="run", desc="courses")
-    if workers == 1:
-        pool, it = None, map(run_course, jobs)
-    else:
-        pool = multiprocessing.get_context("fork").Pool(workers)
-        it = pool.imap_unordered(run_course, jobs, chunksize=1)
-    try:
-        for k, name, out in it:
-            rows[(name, k)] = out
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        if bar is not None:
-            bar.close()
+    for k, name, out in parallel.imap(run_course, jobs, workers, progress, desc="courses", unit="run", chunksize=1):
+        rows[(name, k)] = out
     wall = time.perf_counter() - t0
     runs = [rows[(name, k)] for name in controllers for k in range(n)]
     per = {}

@@ -4,12 +4,11 @@ only on (seed, k), so the same seed gives the same trials on any number of worke
 
 import hashlib
 import math
-import multiprocessing
 import os
 import statistics
 import time
 
-from sim_harness import runner
+from sim_harness import parallel, runner
 from sim_harness.placement import PLACEMENTS
 from sim_harness.scenario import Scenario
 
@@ -62,27 +61,8 @@ def run_study(sc, trials, seed, workers=None, progress=True):
     jobs = [(k, sc, seed) for k in range(trials)]
     results = [None] * trials
     t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=trials, unit="trial", desc="%s %s" % (sc.controller, sc.preset))
-    if workers == 1:
-        it = map(run_trial, jobs)
-        pool = None
-    else:
-        pool = multiprocessing.get_context("fork").Pool(workers)
-        it = pool.imap_unordered(run_trial, jobs, chunksize=max(1, trials // (workers * 16)))
-    try:
-        for k, s in it:
-            results[k] = s
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-        if bar is not None:
-            bar.close()
+    for k, s in parallel.imap(run_trial, jobs, workers, progress, desc="%s %s" % (sc.controller, sc.preset)):
+        results[k] = s
     wall = time.perf_counter() - t0
     return report(sc, results, seed, workers, wall), results
 
