@@ -79,7 +79,9 @@ def test_robot_whose_packets_stop_halts_within_300_ms():
           % (h["cut_t"], 1000 * h["halt_s"]))
     assert h["robot"] == 3 and h["moving"], h
     assert h["halt_s"] is not None
-    assert 0.25 <= h["halt_s"] < 0.3, h  # the firmware's own 250 ms timeout did it
+    # the firmware's own 250 ms timeout did it (its clock counts whole milliseconds, so it can
+    # fire a fraction of a millisecond early); the requirement is the 300 ms
+    assert 0.24 <= h["halt_s"] < 0.3, h
     r3 = s["per_robot"][3]
     assert r3["sent"] == 75 and r3["sent"] - r3["dropped"] == seen["cut"]
     assert still(trace, 3, seen["cut"] + 16)  # 0.32 s after the cut it has not moved again
