@@ -18,7 +18,7 @@ import gc
 import time
 
 from shared_algo import wire
-from shared_algo.controller import CONTROLLERS, make_controller
+from shared_algo.controller import CONTROLLER_IDS, make_controller
 from shared_algo.omni import Omni
 from shared_algo.params import controller_params
 from shared_algo.sensing import Measurement
@@ -35,8 +35,7 @@ OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
 _POLL_MS = const(50)  # longest wait per iteration in real time (the watchdog is fed as often)
 _WDT_MS = const(2000)  # hardware watchdog timeout once armed
-# Controller ids on the wire (set_controller): index into the sorted registry names.
-CONTROLLER_IDS = tuple(sorted(CONTROLLERS))
+# Controller ids on the wire (set_controller): shared_algo.controller.CONTROLLER_IDS
 # set_gains: the least each gain may be (v_max, node_z must be > 0, the others >= 0)
 _GAIN_MIN = {"k1": 0.0, "k2": 0.0, "k3": 0.0, "v_max": 1e-6, "node_z": 1e-6, "z_tol": 0.0}
 
