@@ -14,29 +14,13 @@ from shared_algo.params import geometry
 from sim_harness import cspace as cs
 from sim_harness import kinematics as K
 from sim_harness import placement, runner, scenario
+from kinematics_helpers import agents_of, nodes_of, random_start
 
 PRESETS = ("lab", "paper-sim")
 TOL = 1e-9  # worst constraint residual allowed after any step [m]
 
 
 # ---- helpers ---------------------------------------------------------------------------------
-
-def random_start(preset, seed):
-    """A valid random start (10-degree tilt, random tilt direction, yaw and spreads) of `preset`,
-    drawn by the placement module from random.Random(seed)."""
-    sc = scenario.load("balance")
-    sc.preset = preset
-    sc.random_start = True
-    return placement.start_configuration(sc, random.Random(seed))
-
-
-def nodes_of(pack):
-    return np.array([[pack.nx[j], pack.ny[j], pack.nz[j]] for j in range(3)])
-
-
-def agents_of(pack):
-    return np.column_stack([pack.ax, pack.ay])
-
 
 def nodes_from_phi(g, ax, ay, phi):
     """Node positions for node angles phi, from the parametrisation in the kinematics module

@@ -3,7 +3,6 @@ the paper's full configuration-space formulation `sim_harness.cspace` (numpy, c 
 same constraints, same forward kinematics step by step, same landing as one Eq. 4-5 step, and
 the J1 / J2 conditioning of Section III.A."""
 
-import math
 import random
 
 import numpy as np
@@ -12,25 +11,10 @@ import pytest
 from shared_algo.params import geometry
 from sim_harness import cspace as cs
 from sim_harness import kinematics as K
-from sim_harness import placement, scenario
+from kinematics_helpers import agents_of, nodes_of, random_start
 
 PRESETS = ("lab", "paper-sim")
 SEEDS = (0, 1, 2)
-
-
-def random_start(preset, seed):
-    sc = scenario.load("balance")
-    sc.preset = preset
-    sc.random_start = True
-    return placement.start_configuration(sc, random.Random(seed))
-
-
-def nodes_of(pack):
-    return np.array([[pack.nx[j], pack.ny[j], pack.nz[j]] for j in range(3)])
-
-
-def agents_of(pack):
-    return np.column_stack([pack.ax, pack.ay])
 
 
 def config_of(pack):

@@ -6,8 +6,6 @@ every supported NatNet version: parse_packet returns a message or raises
 NatNetError; try_parse_packet never raises.
 """
 
-import os
-import pathlib
 import struct
 
 import pytest
@@ -15,20 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from host import natnet as nn
-
-
-def natnet_testdata() -> pathlib.Path:
-    """<repo>/../shared/testdata/natnet, or $PACK_TESTDATA (its natnet/ folder, or itself)."""
-    env = os.environ.get("PACK_TESTDATA")
-    if env:
-        candidates = [pathlib.Path(env) / "natnet", pathlib.Path(env)]
-    else:
-        candidates = [pathlib.Path(__file__).resolve().parents[2] / "shared" / "testdata" / "natnet"]
-    for c in candidates:
-        if (c / "motive-2.1-natnet-3.0").is_dir() and (c / "motive-1.x-natnet-2.x").is_dir():
-            return c
-    pytest.fail("NatNet test data not found (looked in %s); put a copy of shared/ beside the "
-                "repository or set PACK_TESTDATA to shared/testdata" % ", ".join(map(str, candidates)))
+from natnet_testdata import natnet_testdata
 
 
 def _load():
