@@ -363,13 +363,7 @@ def do_fake_motive(args):
     obstacles = ", obstacle0..obstacle%d (discs)" % (len(sc.discs) - 1) if sc.discs else ""
     print("  bodies: robot0..robot5, corner0..corner2 (load nodes)%s%s"
           % (obstacles, "; polygons are not streamed" if sc.polygons else ""), flush=True)
-    try:
-        fake.serve_for(args.duration_s)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        fake.stop()
-    print("fake-motive: %(frames_sent)d frames sent, %(commands)d commands" % fake.stats())
+    fake_motive.serve_and_report(fake, args.duration_s)
     return 0
 
 

@@ -461,14 +461,19 @@ def main(argv=None) -> int:
     print("fake-motive: NatNet %d.%d, %g Hz, command %s:%d, frames by %s, for %g s"
           % (version + (args.rate_hz, args.interface, fake.command_port, where, args.duration_s)),
           flush=True)
+    serve_and_report(fake, args.duration_s)
+    return 0
+
+
+def serve_and_report(fake, duration_s):
+    """Serve from this thread until duration_s or Ctrl-C, then stop and print the counts."""
     try:
-        fake.serve_for(args.duration_s)
+        fake.serve_for(duration_s)
     except KeyboardInterrupt:
         pass
     finally:
         fake.stop()
     print("fake-motive: %(frames_sent)d frames sent, %(commands)d commands" % fake.stats())
-    return 0
 
 
 if __name__ == "__main__":
