@@ -9,6 +9,7 @@ stop (robots also halt by themselves after their own 250 ms without a valid pack
 latched in the robots until `pack start`.
 """
 
+import collections
 import math
 import socket
 import time
@@ -78,7 +79,7 @@ class Relay:
         self.frames = 0
         self.frame_times = []
         self.last_frame_at = None
-        self.latencies = []  # frame received -> last packet sent [s]
+        self.latencies = collections.deque(maxlen=1000)  # frame received -> last packet sent [s], newest
         self.pack_stop = None  # reason the whole pack was stopped (latched until restart)
         self.tilt_deg = None
         self._cmd = 0
@@ -234,7 +235,7 @@ class Relay:
         cut = now - window_s
         self.frame_times = [t for t in self.frame_times if t >= cut]
         mocap_hz = len(self.frame_times) / window_s
-        lat = sorted(self.latencies[-1000:])
+        lat = sorted(self.latencies)
         out = {"mocap_hz": mocap_hz, "frames": self.frames,
                "latency_ms_p50": 1000 * lat[len(lat) // 2] if lat else None,
                "latency_ms_p99": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
