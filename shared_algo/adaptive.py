@@ -19,11 +19,29 @@
 #   excitation, and returns as soon as g > -trim_back: partners who disagree see small gains of
 #   opposite sign, and the one that left the prior goes back (no flip on one noisy step);
 # - a height change own motion cannot explain (trim_jump: a push) restarts the estimate;
-# - approach: inward speed (err / trim_tau) / |g|, at most trim_speed; stop band with hysteresis
-#   (rest inside z_tol / 2, move again outside z_tol).
+# - approach: inward speed u = (err / trim_tau) / |g|, at most trim_speed; stop band with
+#   hysteresis (rest inside z_tol / 2, move again outside z_tol);
+# - priority of the balancing term: it goes into the field weighted trim_weight, and the result
+#   is then slowed (all but its goal term) until own motion along v_b is no faster than u. With
+#   nothing else in the field this is exactly u along v_b. To first order only motion along v_b
+#   moves the node, so a repulsion from nearby agents that is mostly across v_b used to take the
+#   speed limit's share from the balancing term for nothing: on `wide` placements (neighbouring
+#   nodes' agents 4-10 cm apart) the worst agent averaged under 0.082 m/s to the 2-degree line
+#   in 1 trial in 20, and the median time to below 2 degrees was 0.52 s (0.42 s with weight 3;
+#   tuning seed 1001, 2 mm noise, 10% loss). The repulsion still grows as 1 / clearance^2 and
+#   wins near contact; the clearance at which it balances a full-speed balancing term falls from
+#   6.3 to 3.7 cm.
+# What is left to the oracle (about 1.3x on `nominal`): trim's worst agent already goes straight
+# at full speed (its travel to the 2-degree line is v_max times the time, to 0.5%, in 99% of
+# trials); the level pose it arrives at needs a larger worst move than the oracle's min-max
+# pose (median 1.48x). Getting there needs the two agents of a node to move unequally, by how
+# the load tilts across their node, which their node's height alone does not tell.
 # Tried and left out (no gain on the tuning seed): a height filter (it lags a node that falls
 # because the partner is held back by an obstacle, and the pack then failed the obstacle course),
-# a dither (one step's dither displacement is far below the noise), a drift term for the others.
+# a dither (one step's dither displacement is far below the noise), a drift term for the others,
+# a downhill slide (each pair moving the load along its own error times its node's radial line:
+# slower, and failing trials from 3 /s on), and trim_tau 0.02-0.1, trim_forget 0.9,
+# trim_prior 0.8, trim_rest 0.45 (each within the trial-to-trial noise).
 
 import math
 
@@ -32,6 +50,7 @@ from shared_algo.controller import ToggleController
 # Parameters of this controller (read from the params dict when present, else these).
 DEFAULTS = {
     "trim_speed": 0.10,     # balancing speed [m/s]
+    "trim_weight": 3.0,     # weight of the balancing term in the field (then capped at u)
     "trim_tau": 0.05,       # time constant of the approach to the desired height [s]
     "trim_forget": 0.95,    # RLS forgetting factor per measurement
     "trim_prior": 0.5,      # prior team gain g0 [m/m]
@@ -60,6 +79,7 @@ class TrimController(ToggleController):
         ToggleController.set_params(self, p)
         d = DEFAULTS
         self.speed = p.get("trim_speed", d["trim_speed"])
+        self.weight = p.get("trim_weight", d["trim_weight"])
         self.tau = p.get("trim_tau", d["trim_tau"])
         self.lam = p.get("trim_forget", d["trim_forget"])
         self.g0 = p.get("trim_prior", d["trim_prior"])
@@ -134,6 +154,7 @@ class TrimController(ToggleController):
             bx = by = 0.0
         want = 0
         bvx = bvy = 0.0
+        u = 0.0
         self.delta = 0
         if not self.resting:
             want = 1 if err > 0.0 else -1
@@ -148,9 +169,16 @@ class TrimController(ToggleController):
                 u = -sp
             u *= self.lifts
             self.delta = 1 if u > 0.0 else -1
-            bvx = u * bx
-            bvy = u * by
+            w = self.weight * u
+            bvx = w * bx
+            bvy = w * by
         vx, vy = self._field(m, want, bvx, bvy)
+        if u != 0.0:
+            # own motion along v_b at most u: slow all but the goal term
+            r = ((vx - self.gvx) * bx + (vy - self.gvy) * by) / u
+            if r > 1.0:
+                vx = self.gvx + (vx - self.gvx) / r
+                vy = self.gvy + (vy - self.gvy) / r
         self.vx = vx - self.gvx
         self.vy = vy - self.gvy
         self.ux = bx

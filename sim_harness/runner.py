@@ -64,10 +64,53 @@ def world_state(sc, pack, headings, state=None):
     return state
 
 
-def add_noise(m, rng, height_sd, position_sd):
-    """Measurement noise of the simulator's sensor model (seeded rng), in place."""
+def add_noise(m, rng, height_sd, position_sd, rod_m, joint_z_m):
+    """Measurement noise of the simulator's sensor model (seeded rng), in place.
+
+    Height noise is one noisy rod measurement. A robot measures one rod direction (elevation
+    from its angle sensor, azimuth from it and the compass) and derives all three of node_dx,
+    node_dy, node_z from it, so they share its error. The rod runs from the agent's lower joint
+    (its centre, joint_z_m above the floor) to the node, length L = rod_m:
+
+        h = sqrt(node_dx^2 + node_dy^2)        horizontal reach [m]
+        e = atan2(node_z - joint_z_m, h)       elevation of the rod [rad]
+        a = atan2(node_dy, node_dx)            azimuth of the rod (world frame) [rad]
+        sigma = height_sd / (L cos e)          angle error std [rad], the same for both
+        e' = e + sigma n1,  a' = a + sigma n2, n1, n2 ~ N(0, 1), drawn in that order
+        node_dx' = L cos e' cos a'
+        node_dy' = L cos e' sin a'
+        node_z'  = joint_z_m + L sin e'
+
+    To first order the node moves by L cos e de = height_sd n1 up, by -L sin e de = -tan(e)
+    height_sd n1 along the rod's floor direction (radially; the same draw, so it is exactly
+    anti-correlated with the height error) and by L cos e da = height_sd n2 across it
+    (tangentially): height std height_sd (so the parameter keeps its meaning and unit), radial
+    std height_sd tan e, tangential std height_sd. The measured node stays exactly at L from the
+    joint. A rod (almost) upright, L cos e < 1e-9 m, is measured with sigma = height_sd / 1e-9.
+
+    Position noise (position_sd, the mocap's) then adds independent N(0, position_sd) to
+    node_dx, node_dy, centre_dx and centre_dy, in that order.
+
+    Exactly two gaussians per measurement for the height noise (when height_sd > 0) and four for
+    the position noise (when position_sd > 0), whatever the measurement holds, so the rng is
+    drawn identically for every controller (the oracle's draws go to a Measurement nothing
+    reads)."""
     if height_sd > 0.0:
-        m.node_z += rng.gauss(0.0, height_sd)
+        n1 = rng.gauss(0.0, 1.0)
+        n2 = rng.gauss(0.0, 1.0)
+        dx = m.node_dx
+        dy = m.node_dy
+        h = math.sqrt(dx * dx + dy * dy)
+        e = math.atan2(m.node_z - joint_z_m, h)
+        a = math.atan2(dy, dx)
+        lc = rod_m * math.cos(e)
+        sigma = height_sd / (lc if lc > 1e-9 else 1e-9)
+        e += sigma * n1
+        a += sigma * n2
+        c = rod_m * math.cos(e)
+        m.node_dx = c * math.cos(a)
+        m.node_dy = c * math.sin(a)
+        m.node_z = joint_z_m + rod_m * math.sin(e)
     if position_sd > 0.0:
         m.node_dx += rng.gauss(0.0, position_sd)
         m.node_dy += rng.gauss(0.0, position_sd)
@@ -122,6 +165,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     state = world_state(sc, pack, headings)
     state.goal_x, state.goal_y = goal
     radius = g["agent_radius_m"]
+    rod_m = g["rod_m"]
+    joint_z = g["joint_z_m"]
     metrics = Metrics(sc, g, goal)
     trace = Trace() if record else None
     vel = [0.0] * (2 * N_AGENTS)
@@ -151,11 +196,12 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                 if oracle is None:
                     m = sense(state, i, sc.sensor_range_m, radius, meas[i])
                     if noisy:
-                        add_noise(m, rng, sc.noise_height_m, sc.noise_position_m)
+                        add_noise(m, rng, sc.noise_height_m, sc.noise_position_m, rod_m, joint_z)
                     vx, vy = controllers[i].step(m)
                 else:
                     if noisy:  # same draws as the others: the same loss pattern per seed
-                        add_noise(meas[i], rng, sc.noise_height_m, sc.noise_position_m)
+                        add_noise(meas[i], rng, sc.noise_height_m, sc.noise_position_m,
+                                  rod_m, joint_z)
                     vx = full[2 * i]
                     vy = full[2 * i + 1]
                 # the robot's wheels: world velocity -> body frame -> wheel speeds, clamped

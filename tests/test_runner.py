@@ -90,3 +90,38 @@ def test_lab_rig_settles_into_its_band():
     band = r.scenario.controller_params()["z_tol"]
     assert r.metrics.node_height_error_m <= band + 1e-3
     assert r.metrics.max_residual_m < 1e-9
+
+
+def test_trim_keeps_its_balancing_speed_beside_a_neighbour():
+    # a neighbour 5 cm away across v_b (repulsion 0.16 m/s, across): the node is far below, so
+    # trim moves towards its node's projection, pushed away from the neighbour too, and the
+    # speed limit takes far less from its balancing than with the term unweighted; far from
+    # everyone it moves at exactly the approach law's speed along v_b
+    from shared_algo import params
+    from shared_algo.adaptive import DEFAULTS
+    from shared_algo.controller import make_controller
+    p = params.controller_params("paper-sim")
+    m = Measurement()
+    m.node_dx, m.node_dy = 0.21, 0.0                  # v_b along +x
+    m.centre_dx, m.centre_dy = 0.21 + 0.15, 0.26      # own side of the Fig. 10 line, far from it
+    m.node_z = p["node_z"] - 0.03
+    m.n_obs = 1
+    m.obs_dx[0], m.obs_dy[0] = 0.0, -(p["agent_radius"] + 0.05)  # neighbour's footprint, -y
+    rep = p["k2"] / 0.05 ** 2
+    w = DEFAULTS["trim_weight"]
+    sp = DEFAULTS["trim_speed"]
+    for weight, want in ((w, w * sp), (1.0, sp)):
+        q = dict(p, trim_weight=weight)
+        vx, vy = make_controller("trim", 0, q).step(m)
+        # the sum of the weighted balancing term and the repulsion, at the speed limit
+        assert math.isclose(math.hypot(vx, vy), p["v_max"], rel_tol=1e-12)
+        assert math.isclose(vy / vx, rep / want, rel_tol=1e-9), (weight, vx, vy)
+    assert make_controller("trim", 0, p).step(m)[0] > 0.085 > 0.06 > vx  # 0.088 vs 0.053 m/s
+    # no one near, close to the height: the weight does not speed up the approach law
+    k = make_controller("trim", 0, dict(p, trim_prior=1.0))
+    m.n_obs = 0
+    err = 0.7 * p["z_tol"]  # outside the rest band, inside the approach law's slow band
+    m.node_z = p["node_z"] - err
+    vx, vy = k.step(m)
+    u = err / (1.0 * DEFAULTS["trim_tau"])
+    assert u < sp and abs(vx - u) < 1e-12 and abs(vy) < 1e-12, (vx, u)
