@@ -63,6 +63,8 @@ DEFAULTS = {
     "trim_rest": 0.5,       # rest once |err| < trim_rest * z_tol ...
     "trim_wake": 1.0,       # ... and move again once |err| > trim_wake * z_tol
     "hold_s": 0.25,         # a robot holds its last velocity this long without a packet [s]
+    "trim_sideways": 1.0,   # share of an obstacle's push against the goal turned sideways
+    "trim_contact": 0.02,   # ... except within this clearance [m], where Eq. 6's push holds
 }
 
 
@@ -90,6 +92,8 @@ class TrimController(ToggleController):
         self.evidence = p.get("trim_evidence", d["trim_evidence"])
         self.jump = p.get("trim_jump", d["trim_jump"])
         self.hold = p.get("hold_s", d["hold_s"])
+        self.sideways = p.get("trim_sideways", d["trim_sideways"])
+        self.contact = p.get("trim_contact", d["trim_contact"])
         self.rest_tol = p.get("trim_rest", d["trim_rest"]) * self.z_tol
         self.wake_tol = p.get("trim_wake", d["trim_wake"]) * self.z_tol
 
@@ -183,4 +187,48 @@ class TrimController(ToggleController):
         self.vy = vy - self.gvy
         self.ux = bx
         self.uy = by
+        return vx, vy
+
+    def _obstacle_term(self, m, gx, gy, gd):
+        """Eq. 6's repulsion, except that the share of each push that points back against the
+        goal direction (a trim_sideways fraction of it) is turned sideways, keeping its size:
+        an obstacle in the way makes the agent step round it instead of holding it back while
+        the other five go on and drag its corner down. Within trim_contact of the obstacle, and
+        with no goal, the push is Eq. 6's. Head on (sideways share under 0.3 of the backward
+        one) the agent steps to its own side of its Fig. 10 line."""
+        if gd <= self.goal_tol or self.sideways <= 0.0:
+            return ToggleController._obstacle_term(self, m, gx, gy, gd)
+        ux = gx / gd  # goal direction, and lx, ly: to its left
+        uy = gy / gd
+        lx = -uy
+        ly = ux
+        # own side of the Fig. 10 line, for the head-on case
+        cx = m.node_dx - m.centre_dx
+        cy = m.node_dy - m.centre_dy
+        own = 1.0 if self.side * (cx * ly - cy * lx) > 0.0 else -1.0
+        k2 = self.k2
+        f = self.sideways
+        vx = vy = 0.0
+        for k in range(m.n_obs):
+            ox = m.obs_dx[k]
+            oy = m.obs_dy[k]
+            d = math.sqrt(ox * ox + oy * oy)
+            if d <= 0.0:
+                continue
+            c = d - self.radius
+            if c < self.min_clear:
+                c = self.min_clear
+            s = k2 / (c * c * d)
+            px = -s * ox
+            py = -s * oy
+            pg = px * ux + py * uy  # along the goal direction (< 0: holds the agent back)
+            if pg < 0.0 and c > self.contact:
+                pl = px * lx + py * ly
+                sg = own if abs(pl) < 0.3 * -pg else (1.0 if pl > 0.0 else -1.0)
+                pl = sg * math.sqrt(pl * pl + f * pg * pg)
+                pg *= 1.0 - f
+                px = pg * ux + pl * lx
+                py = pg * uy + pl * ly
+            vx += px
+            vy += py
         return vx, vy

@@ -103,8 +103,24 @@ class ToggleController:
         vx += bvx
         vy += bvy
 
-        # obstacle term k2 * v_obs: each return pushes away, inversely to clearance squared
+        ox, oy = self._obstacle_term(m, gx, gy, gd)
+        vx, vy = self._compression_rule(m, vx + ox, vy + oy)
+
+        # speed limit
+        v = math.sqrt(vx * vx + vy * vy)
+        if v > self.v_max:
+            s = self.v_max / v
+            vx *= s
+            vy *= s
+            self.gvx *= s
+            self.gvy *= s
+        return vx, vy
+
+    def _obstacle_term(self, m, gx, gy, gd):
+        """k2 * v_obs of Eq. 6 [m/s]: each return pushes away, inversely to clearance squared.
+        (gx, gy) is the goal minus the load centre, gd its length [m] (unused here)."""
         k2 = self.k2
+        vx = vy = 0.0
         for k in range(m.n_obs):
             ox = m.obs_dx[k]
             oy = m.obs_dy[k]
@@ -117,17 +133,6 @@ class ToggleController:
             s = k2 / (c * c * d)
             vx -= s * ox
             vy -= s * oy
-
-        vx, vy = self._compression_rule(m, vx, vy)
-
-        # speed limit
-        v = math.sqrt(vx * vx + vy * vy)
-        if v > self.v_max:
-            s = self.v_max / v
-            vx *= s
-            vy *= s
-            self.gvx *= s
-            self.gvy *= s
         return vx, vy
 
     def _compression_rule(self, m, vx, vy):
