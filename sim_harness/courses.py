@@ -33,6 +33,9 @@ sim_harness.metrics holds at the end (best goal distance improved by less than 5
 last 10 s: a local minimum of the potential fields) and "timeout" when the pack was still
 making progress.
 
+A run whose pack has collapsed (tilt above the limit once levelled, or the load unable to follow,
+and the stall detector holding) is ended there (doomed()): it cannot succeed any more.
+
 A run that did not reach the goal is also diagnosed from its final state (diagnose()): which
 agents face an obstacle towards the goal, which are held by it (within BLOCK_CLEAR_M), which of
 those sit against the compression-rule barrier ("pinned"), and which nodes have been dragged
@@ -366,11 +369,21 @@ def diagnose(sc, pack, params, sensor_range=None):
 
 
 # ---- running -----------------------------------------------------------------------------
+def doomed(mt):
+    """Whether a run's pack has collapsed (runner.run's stop): its tilt has been above the
+    limit once levelled or the load could not follow the agents (a corner dragged down), and
+    the stall detector holds. Such a run cannot succeed any more and would only sit until the
+    time limit, so it is ended there; its figures are those of that moment."""
+    if mt.stalled_since_s is None:
+        return False
+    return mt.carry_max_tilt_deg > TILT_LIMIT_DEG or mt.blocked_ticks > 0
+
+
 def run_course(args):
     """One run: (k, course, controller) -> (k, controller, result dict)."""
     k, course, name = args
     t0 = time.perf_counter()
-    r = runner.run(course.scenario, controller=name, record=False)
+    r = runner.run(course.scenario, controller=name, record=False, stop=doomed)
     out = result(course, r, name)
     out["wall_s"] = time.perf_counter() - t0
     return k, name, out

@@ -125,10 +125,13 @@ def controller_names():
     return sorted(set(CONTROLLERS) | set(HOST_CONTROLLERS))
 
 
-def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None):
+def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None,
+        stop=None):
     """Simulate scenario `sc`. `controller` overrides sc.controller; `seed` overrides sc.seed for
     the start draw, headings, noise and loss (each from its own seeded generator);
-    `on_tick(t, pack)` is called after each tick (disturbances, visualisers).
+    `on_tick(t, pack)` is called after each tick (disturbances, visualisers); `stop(metrics)`,
+    when given, after each tick's metrics: True ends the run there (a run that can no longer
+    succeed, say).
 
     A host-only controller (sim_harness.oracle.HOST_CONTROLLERS, e.g. `oracle`) gets the full
     pack once per tick (step_full) instead of six measurements; its commands go through the
@@ -224,5 +227,7 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
             trace.add(t, tilt, pack)
         if on_tick is not None:
             on_tick(t, pack)
+        if stop is not None and stop(metrics):
+            break
     metrics.finish(pack, controllers)
     return Run(sc, start, metrics, trace, controllers)

@@ -169,3 +169,20 @@ def test_small_benchmark_has_the_report_fields_on_any_worker_count(tmp_path, cap
     rep = json.loads(out.read_text())
     assert rep["per_controller"]["toggle"]["courses"] == 4
     assert len(list((tmp_path / "sc").glob("course-*.toml"))) == 4
+
+
+def test_a_collapsed_run_ends_early_with_the_same_verdict():
+    # course 2 of seed 1 (the goal behind a 0.54 m wall): the toggle's pack drags a corner down
+    # against the wall and stalls there. Ended once collapsed, the run must be judged exactly
+    # as the full run is, and end well before the time limit.
+    c = courses.make_course(2, seed=1)
+    full = runner.run(c.scenario, controller="toggle", record=False)
+    short = runner.run(c.scenario, controller="toggle", record=False, stop=courses.doomed)
+    a, b = courses.result(c, full, "toggle"), courses.result(c, short, "toggle")
+    assert not a["success"] and a["reasons"] == b["reasons"], (a["reasons"], b["reasons"])
+    assert "stalled" in b["reasons"] and "tilt" in b["reasons"]
+    assert short.metrics.t_end < 0.8 * c.time_limit_s < full.metrics.t_end
+    # a run that succeeds is never stopped
+    ok = courses.make_course(1, seed=1)  # a narrow passage every controller gets through
+    r = runner.run(ok.scenario, controller="toggle", record=False, stop=courses.doomed)
+    assert courses.result(ok, r, "toggle")["success"]
