@@ -10,7 +10,7 @@ import pathlib
 import tomllib
 
 from shared_algo import params as algo_params
-from shared_algo.controller import CONTROLLERS
+from shared_algo.controller import CONTROLLERS, parameter_defaults
 
 
 class PackConfigError(ValueError):
@@ -49,7 +49,7 @@ class PackConfig:
     gains: dict = dataclasses.field(default_factory=dict)
 
     def controller_params(self):
-        return algo_params.controller_params(self.preset, **self.gains)
+        return algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
 
     def key(self):
         """The pack key (32 bytes) from key_file: 64 hex digits, or 32 raw bytes."""
@@ -129,7 +129,7 @@ def parse(doc, path="<pack config>"):
     cfg.source_options = mc
     ctl = doc.get("controller", {})
     for k, v in ctl.items():
-        if k not in algo_params.CONTROLLER_DEFAULTS:
+        if k not in algo_params.CONTROLLER_DEFAULTS and k not in parameter_defaults():
             raise PackConfigError("%s: controller.%s: unknown controller parameter" % (path, k))
         cfg.gains[k] = _num("%s: controller.%s" % (path, k), v)
     _load_section(cfg, doc.get("load"), path)

@@ -76,6 +76,7 @@ class TrimController(ToggleController):
     """
 
     name = "trim"
+    DEFAULTS = DEFAULTS
 
     def set_params(self, p):
         ToggleController.set_params(self, p)

@@ -16,6 +16,7 @@ class ToggleController:
     """
 
     name = "toggle"
+    DEFAULTS = {}  # own parameters beyond params.CONTROLLER_DEFAULTS (none: Eq. 6's are there)
 
     def __init__(self, agent, params):
         self.agent = agent
@@ -183,6 +184,16 @@ def controller_class(name):
         c = getattr(__import__(mod, None, None, (cls,)), cls)
         CONTROLLERS[name] = c
     return c
+
+
+def parameter_defaults():
+    """The parameters every registered controller reads beyond params.CONTROLLER_DEFAULTS,
+    with their defaults (each class's DEFAULTS). Imports every controller: for the host, which
+    checks scenario and pack files against them; a robot needs only its own."""
+    out = {}
+    for name in sorted(CONTROLLERS):
+        out.update(controller_class(name).DEFAULTS)
+    return out
 
 
 def make_controller(name, agent, params):

@@ -81,10 +81,15 @@ CONTROLLER_DEFAULTS = {
 }
 
 
-def controller_params(preset=None, **overrides):
+def controller_params(preset=None, extra=None, **overrides):
     """Controller parameters for a preset (node height, footprint) with overrides applied.
-    Unknown names raise ValueError naming the field."""
+    extra: a controller's own parameters and their defaults (controller.parameter_defaults()),
+    added to CONTROLLER_DEFAULTS. Unknown names raise ValueError naming the field."""
     p = dict(CONTROLLER_DEFAULTS)
+    if extra:
+        for k in extra:
+            if k not in p:
+                p[k] = extra[k]
     if preset is not None:
         g = geometry(preset)
         p["node_z"] = g["node_z_m"]

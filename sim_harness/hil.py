@@ -45,7 +45,7 @@ import sys
 import time
 from collections import deque
 
-from shared_algo import omni, wire
+from shared_algo import omni, wire, wire_fmt
 from shared_algo.controller import make_controller
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, sense
@@ -413,6 +413,10 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     pack, headings = start.pack, start.headings
     g = sc.geometry
     params = sc.controller_params()
+    unsent = sorted(k for k in sc.gains if k not in wire_fmt.GAIN_NAMES)
+    if mode == "onboard" and unsent:
+        raise HilError("%s: controller.%s: set_gains carries only %s to the robots; run it offboard"
+                       % (sc.name, unsent[0], ", ".join(wire_fmt.GAIN_NAMES)))
     key = os.urandom(32)  # a fresh pack key per session, never written outside the temp folders
     dt = 1.0 / sc.rate_hz
     n_steps = int(round((horizon_s if horizon_s is not None else sc.duration_s) * sc.rate_hz))
@@ -432,7 +436,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
             if clock == "realtime":
                 cfg["telemetry_hz"] = telemetry_hz
             ses.start(cfg, heap)
-        gains = {k: params[k] for k in ("k1", "k2", "k3", "v_max", "node_z", "z_tol")}
+        gains = {k: params[k] for k in wire_fmt.GAIN_NAMES}
         for i, r in enumerate(ses.robots):
             for op, arg in ((wire.SET_GAINS, gains), (wire.ARM, None), (wire.START, None)):
                 res = ses.command(i, op, arg)

@@ -8,6 +8,7 @@ import pathlib
 import tomllib
 
 from shared_algo import params as algo_params
+from shared_algo.controller import parameter_defaults
 
 SCENARIO_DIR = pathlib.Path(__file__).resolve().parent / "scenarios"
 
@@ -55,7 +56,7 @@ class Scenario:
         return algo_params.geometry(self.preset)
 
     def controller_params(self):
-        p = algo_params.controller_params(self.preset, **self.gains)
+        p = algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
         p["goal_tol"] = self.goal_tol_m
         return p
 
@@ -134,11 +135,12 @@ def parse(doc, source="<scenario>"):
             for k, v in value.items():
                 if k == "name":
                     sc.controller = _check("%s: controller.name" % source, str, v)
-                elif k in algo_params.CONTROLLER_DEFAULTS:
+                elif k in algo_params.CONTROLLER_DEFAULTS or k in parameter_defaults():
                     sc.gains[k] = _check("%s: controller.%s" % (source, k), float, v)
                 else:
+                    known = sorted(set(algo_params.CONTROLLER_DEFAULTS) | set(parameter_defaults()))
                     raise ScenarioError("%s: controller.%s: unknown controller parameter (known: name, %s)"
-                                        % (source, k, ", ".join(sorted(algo_params.CONTROLLER_DEFAULTS))))
+                                        % (source, k, ", ".join(known)))
         elif key == "obstacles":
             sc.discs, sc.polygons = _obstacles(source, value)
         elif key in _SECTIONS[""]:

@@ -55,3 +55,12 @@ def test_world_through_fake_motive_and_relay_agrees_with_direct(mode):
 def test_world_motive_refuses_polygons():
     with pytest.raises(hil.HilError, match="polygon obstacles"):
         hil.run_hil(scenario.load("narrow-passage"), world="motive", horizon_s=0.1)
+
+
+def test_onboard_refuses_a_parameter_the_wire_cannot_carry():
+    # set_gains carries Eq. 6's six gains only: a robot would silently run trim_tau's default
+    sc = scenario.load("balance")
+    sc.controller = "trim"
+    sc.gains["trim_tau"] = 0.2
+    with pytest.raises(hil.HilError, match=r"controller\.trim_tau: set_gains carries only k1, k2"):
+        hil.run_hil(sc, horizon_s=0.1)

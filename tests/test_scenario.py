@@ -111,3 +111,18 @@ def test_explicit_agent_positions(tmp_path):
         start_configuration(scenario.load(write(tmp_path, "[start]\nagents = [%s]\n" % far)))
     with pytest.raises(scenario.ScenarioError, match="start.agents"):
         scenario.load(write(tmp_path, "[start]\nagents = [[0.0, 0.0]]\n"))
+
+
+def test_a_controllers_own_parameters_are_set_from_the_scenario_file(tmp_path):
+    # trim's own parameters (shared_algo/adaptive.py DEFAULTS) are tunable like Eq. 6's gains
+    from shared_algo.controller import make_controller
+    p = tmp_path / "trim.toml"
+    p.write_text('preset = "paper-sim"\n[controller]\nname = "trim"\ntrim_tau = 0.2\nk1 = 0.05\n')
+    sc = scenario.load(p)
+    q = sc.controller_params()
+    assert q["trim_tau"] == 0.2 and q["k1"] == 0.05 and q["trim_speed"] == 0.10
+    assert make_controller("trim", 0, q).tau == 0.2
+    # a misspelt one names the field and lists the real names
+    p.write_text('preset = "paper-sim"\n[controller]\nname = "trim"\ntrim_tauu = 0.2\n')
+    with pytest.raises(scenario.ScenarioError, match=r"controller\.trim_tauu: unknown controller parameter.*trim_tau,"):
+        scenario.load(p)
