@@ -65,6 +65,13 @@ DEFAULTS = {
     "hold_s": 0.25,         # a robot holds its last velocity this long without a packet [s]
     "trim_sideways": 1.0,   # share of an obstacle's push against the goal turned sideways
     "trim_contact": 0.02,   # ... except within this clearance [m], where Eq. 6's push holds
+    "trim_null_band": 0.3,  # within this of its Fig. 10 line [m] (fully within the margin) an
+                            # obstacle's push away from own node turns round the node instead
+    "trim_spread_band": 0.15,  # closer than this to its Fig. 10 line [m], a null-motion pull
+                               # round own node ...
+    "trim_spread_deg": 90.0,   # ... towards this spread off the node's radial line [deg] ...
+    "trim_spread_gain": 0.1,   # ... this fast per radian of spread error [m/s/rad] ...
+    "trim_spread_speed": 0.03,  # ... at most this fast [m/s]
 }
 
 
@@ -95,6 +102,11 @@ class TrimController(ToggleController):
         self.hold = p.get("hold_s", d["hold_s"])
         self.sideways = p.get("trim_sideways", d["trim_sideways"])
         self.contact = p.get("trim_contact", d["trim_contact"])
+        self.null_band = p.get("trim_null_band", d["trim_null_band"])
+        self.spread_band = p.get("trim_spread_band", d["trim_spread_band"])
+        self.spread_rad = math.radians(p.get("trim_spread_deg", d["trim_spread_deg"]))
+        self.spread_gain = p.get("trim_spread_gain", d["trim_spread_gain"])
+        self.spread_speed = p.get("trim_spread_speed", d["trim_spread_speed"])
         self.rest_tol = p.get("trim_rest", d["trim_rest"]) * self.z_tol
         self.wake_tol = p.get("trim_wake", d["trim_wake"]) * self.z_tol
 
@@ -177,7 +189,8 @@ class TrimController(ToggleController):
             w = self.weight * u
             bvx = w * bx
             bvy = w * by
-        vx, vy = self._field(m, want, bvx, bvy)
+        sx, sy = self._spread(m)
+        vx, vy = self._field(m, want, bvx + sx, bvy + sy)
         if u != 0.0:
             # own motion along v_b at most u: slow all but the goal term
             r = ((vx - self.gvx) * bx + (vy - self.gvy) * by) / u
@@ -190,7 +203,70 @@ class TrimController(ToggleController):
         self.uy = by
         return vx, vy
 
+    def _spread(self, m):
+        """A null motion [m/s] for an agent within trim_spread_band of its Fig. 10 line: round
+        own node's floor projection (tangentially, so the node's height does not change to
+        first order) towards the spread trim_spread_deg off the node's radial line on own side.
+        Nothing else brings back an agent an obstacle has pushed against its line, and there it
+        has no room left to step round the next one."""
+        ux = m.node_dx - m.centre_dx  # centre -> node
+        uy = m.node_dy - m.centre_dy
+        rx = -m.node_dx  # node projection -> agent
+        ry = -m.node_dy
+        rd = math.sqrt(rx * rx + ry * ry)
+        if rd < 1e-9 or ux * ux + uy * uy < 1e-12:
+            return 0.0, 0.0
+        phi = math.atan2(ux * ry - uy * rx, ux * rx + uy * ry)  # own angle off the radial line
+        if rd * self.side * math.sin(phi) >= self.spread_band:
+            return 0.0, 0.0  # far enough from own line
+        e = self.side * self.spread_rad - phi
+        if e > math.pi:
+            e -= 2.0 * math.pi
+        elif e < -math.pi:
+            e += 2.0 * math.pi
+        v = self.spread_gain * e
+        if v > self.spread_speed:
+            v = self.spread_speed
+        elif v < -self.spread_speed:
+            v = -self.spread_speed
+        return -v * ry / rd, v * rx / rd
+
     def _obstacle_term(self, m, gx, gy, gd):
+        """_turned_push, except near own Fig. 10 line (within trim_null_band, all of it within
+        the compression margin, fading out linearly beyond): there the share of the push that
+        points away from own node's floor projection is turned, keeping its size, round the
+        node (tangentially) away from the line. Moving out radially lowers the node and pulls
+        it, and with it the line through it, towards the agent: the agent chased its own
+        barrier until it crossed it or was pinned against an obstacle; round the node the
+        height stays and the distance to the line grows."""
+        vx, vy = self._turned_push(m, gx, gy, gd)
+        ux = m.node_dx - m.centre_dx
+        uy = m.node_dy - m.centre_dy
+        ud = math.sqrt(ux * ux + uy * uy)
+        bd = math.sqrt(m.node_dx * m.node_dx + m.node_dy * m.node_dy)
+        if ud < 1e-9 or bd < 1e-9:
+            return vx, vy
+        nx = -self.side * uy / ud  # normal to own side of the line
+        ny = self.side * ux / ud
+        dist = -(m.centre_dx * nx + m.centre_dy * ny)
+        band = self.null_band
+        if dist >= band:
+            return vx, vy
+        w = 1.0 if dist <= self.margin or band <= self.margin else (band - dist) / (band - self.margin)
+        rx = -m.node_dx / bd  # own node projection -> agent
+        ry = -m.node_dy / bd
+        pr = vx * rx + vy * ry
+        if pr > 0.0:
+            tx = -ry  # round the node, away from the line
+            ty = rx
+            if tx * nx + ty * ny < 0.0:
+                tx = -tx
+                ty = -ty
+            vx += w * pr * (tx - rx)
+            vy += w * pr * (ty - ry)
+        return vx, vy
+
+    def _turned_push(self, m, gx, gy, gd):
         """Eq. 6's repulsion, except that the share of each push that points back against the
         goal direction (a trim_sideways fraction of it) is turned sideways, keeping its size:
         an obstacle in the way makes the agent step round it instead of holding it back while

@@ -188,11 +188,11 @@ def controller_class(name):
 
 def parameter_defaults():
     """The parameters every registered controller reads beyond params.CONTROLLER_DEFAULTS,
-    with their defaults (each class's DEFAULTS). Imports every controller: for the host, which
-    checks scenario and pack files against them; a robot needs only its own."""
+    with their defaults (each class's DEFAULTS, if it has one). Imports every controller: for
+    the host, which checks scenario and pack files against them; a robot needs only its own."""
     out = {}
     for name in sorted(CONTROLLERS):
-        out.update(controller_class(name).DEFAULTS)
+        out.update(getattr(controller_class(name), "DEFAULTS", {}))
     return out
 
 
