@@ -121,3 +121,4 @@ def test_goal_term_kept_and_not_counted_as_own_motion():
     v = k.step(meas(A0, P["node_z"], goal=FAR_GOAL))  # level: goal term only
     assert close(v[0], P["k3"]) and close(v[1], 0.0)
     assert k.vx == 0.0 and k.vy == 0.0  # the pack moves rigidly: no height evidence
+

@@ -1,0 +1,55 @@
+# `trim` near its Fig. 10 line (shared_algo/adaptive.py): an obstacle's outward push turns round
+# the own node, and a null-motion pull brings the agent back round its node. A module of its
+# own: with test_adaptive.py it would not compile in the robot's 64 KB heap.
+# Runs under CPython (pytest) and MicroPython (tests/algo/run.py).
+
+import math
+
+from shared_algo import params
+from shared_algo.adaptive import DEFAULTS
+from shared_algo.controller import make_controller
+
+from controller_scene import FAR_GOAL, N, P, meas
+
+
+def trim(**over):
+    p = params.controller_params("paper-sim")
+    p.update(over)
+    return make_controller("trim", 0, p)
+
+
+def _near_line():
+    # agent 0 (own side y < 0) 15 degrees off its radial line: 5.4 cm from its Fig. 10 line
+    th = math.radians(-15.0)
+    return (N[0] + 0.21 * math.cos(th), N[1] + 0.21 * math.sin(th)), (math.cos(th), math.sin(th))
+
+
+def test_near_its_line_an_outward_push_swings_round_the_node():
+    # an obstacle between the agent and its node pushes it straight out, away from its node:
+    # near its line that would lower the node and swing the line (through the node) onto the
+    # agent; trim turns that push round the node instead, away from the line
+    a, out = _near_line()
+    d = 0.06 + 0.10  # a return 10 cm from the footprint, towards the node
+    obs = ((-out[0] * d, -out[1] * d),)
+    m = meas(a, P["node_z"], goal=FAR_GOAL, obs=obs)
+    plain = trim(trim_null_band=0.0).step(m)
+    v = trim().step(m)
+    free = trim().step(meas(a, P["node_z"], goal=FAR_GOAL))  # the same without the obstacle
+    radial = lambda w: (w[0] - free[0]) * out[0] + (w[1] - free[1]) * out[1]  # push away from node
+    assert radial(plain) > 0.03 and abs(radial(v)) < 0.1 * radial(plain), (plain, v, free)
+    assert -v[1] > -plain[1] + 0.02, (plain, v)  # away from the line (own side is y < 0)
+
+
+def test_near_its_line_a_null_motion_pulls_it_back_round_its_node():
+    # nothing else brings an agent back from its line: the pull is round the node (no radial
+    # share, so the node's height does not change), away from the line, at most trim_spread_speed
+    a, out = _near_line()
+    m = meas(a, P["node_z"], goal=FAR_GOAL)
+    plain = trim(trim_spread_speed=0.0).step(m)
+    v = trim().step(m)
+    dx, dy = v[0] - plain[0], v[1] - plain[1]
+    assert abs(dx * out[0] + dy * out[1]) < 1e-12, (dx, dy)
+    assert -dy > 0.0 and (dx * dx + dy * dy) ** 0.5 <= DEFAULTS["trim_spread_speed"] + 1e-12, (dx, dy)
+    far = (N[0] + 0.21 * 0.0, N[1] - 0.21)  # 90 degrees off: far from the line, no pull
+    assert trim().step(meas(far, P["node_z"], goal=FAR_GOAL)) == trim(trim_spread_speed=0.0).step(
+        meas(far, P["node_z"], goal=FAR_GOAL))
