@@ -283,19 +283,12 @@ class TrimController(ToggleController):
         cx = m.node_dx - m.centre_dx
         cy = m.node_dy - m.centre_dy
         own = 1.0 if self.side * (cx * ly - cy * lx) > 0.0 else -1.0
-        k2 = self.k2
         f = self.sideways
         vx = vy = 0.0
         for k in range(m.n_obs):
             ox = m.obs_dx[k]
             oy = m.obs_dy[k]
-            d = math.sqrt(ox * ox + oy * oy)
-            if d <= 0.0:
-                continue
-            c = d - self.radius
-            if c < self.min_clear:
-                c = self.min_clear
-            s = k2 / (c * c * d)
+            s, c = self._push(ox, oy)
             px = -s * ox
             py = -s * oy
             pg = px * ux + py * uy  # along the goal direction (< 0: holds the agent back)

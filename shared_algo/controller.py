@@ -120,21 +120,25 @@ class ToggleController:
     def _obstacle_term(self, m, gx, gy, gd):
         """k2 * v_obs of Eq. 6 [m/s]: each return pushes away, inversely to clearance squared.
         (gx, gy) is the goal minus the load centre, gd its length [m] (unused here)."""
-        k2 = self.k2
         vx = vy = 0.0
         for k in range(m.n_obs):
             ox = m.obs_dx[k]
             oy = m.obs_dy[k]
-            d = math.sqrt(ox * ox + oy * oy)
-            if d <= 0.0:
-                continue
-            c = d - self.radius
-            if c < self.min_clear:
-                c = self.min_clear
-            s = k2 / (c * c * d)
+            s, c = self._push(ox, oy)
             vx -= s * ox
             vy -= s * oy
         return vx, vy
+
+    def _push(self, ox, oy):
+        """One obstacle return (ox, oy) [m] of Eq. 6: the factor s of its push -s (ox, oy)
+        [m/s], k2 / clearance^2 in size, and the clearance c [m] (at least min_clearance)."""
+        d = math.sqrt(ox * ox + oy * oy)
+        if d <= 0.0:
+            return 0.0, 0.0
+        c = d - self.radius
+        if c < self.min_clear:
+            c = self.min_clear
+        return self.k2 / (c * c * d), c
 
     def _compression_rule(self, m, vx, vy):
         # Fig. 10: stay on own side of the line through the node's and the load centre's
