@@ -1,7 +1,7 @@
 """Soak benchmark of the robot firmware on the MicroPython unix port (CPython; host only, not
 for the board).
 
-    python firmware/soak.py [--iterations 100000] [--heap 100K] [--obs 3]
+    python firmware/soak.py [--iterations 100000] [--heap 100K] [--obs 3] [--controller trim]
 
 Starts `micropython -X heapsize=100K firmware/main.py` with a lockstep unix config on
 127.0.0.1, arms and starts it, then sends valid measurement packets over real UDP, each one as
@@ -230,10 +230,10 @@ def heap_figures(samples):
     }
 
 
-def soak(iterations, heap="100K", n_obs=3, progress=None, timeout_s=2.0):
-    """Run the soak; returns a dict of figures. Raises RuntimeError if the robot stops
-    answering."""
-    cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "lab"}
+def soak(iterations, heap="100K", n_obs=3, progress=None, timeout_s=2.0, controller="toggle"):
+    """Run the soak with the robot running `controller`; returns a dict of figures. Raises
+    RuntimeError if the robot stops answering."""
+    cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "lab", "controller": controller}
     with FirmwareProcess(cfg, heap=heap) as fw:
         for op in (wire.ARM, wire.START):
             if fw.command(op) != "ok":
@@ -289,11 +289,13 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=100000)
     ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
     ap.add_argument("--obs", type=int, default=3, help="obstacle returns per measurement")
+    ap.add_argument("--controller", default="toggle", help="the robot's controller (default toggle)")
     args = ap.parse_args(argv)
     if args.iterations < 10:
         ap.error("--iterations must be at least 10")
     try:
-        r = soak(args.iterations, args.heap, args.obs, progress=max(args.iterations // 10, 1))
+        r = soak(args.iterations, args.heap, args.obs, progress=max(args.iterations // 10, 1),
+                 controller=args.controller)
     except RuntimeError as e:
         print("soak: %s" % e, file=sys.stderr)
         return 1

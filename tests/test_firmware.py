@@ -275,8 +275,9 @@ def test_telemetry_rate_and_newest_setpoint_wins():
         assert 12 <= n <= 25, n
 
 
-def test_short_soak_free_heap_does_not_trend_down():
-    r = soak.soak(3000, heap="100K")
+@pytest.mark.parametrize("controller", ["toggle", "trim"])
+def test_short_soak_free_heap_does_not_trend_down(controller):
+    r = soak.soak(3000, heap="100K", controller=controller)
     assert r["iterations"] == 3000 and r["rejected"] == 0
     assert r["collections"] >= 10, r
     # a leak of one 16-byte block per loop would be -16000 per 1000 iterations
