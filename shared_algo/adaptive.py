@@ -239,16 +239,11 @@ class TrimController(ToggleController):
         it, and with it the line through it, towards the agent: the agent chased its own
         barrier until it crossed it or was pinned against an obstacle; round the node the
         height stays and the distance to the line grows."""
-        vx, vy = self._turned_push(m, gx, gy, gd)
-        ux = m.node_dx - m.centre_dx
-        uy = m.node_dy - m.centre_dy
-        ud = math.sqrt(ux * ux + uy * uy)
+        nx, ny, dist = self._fig10_line(m)
+        vx, vy = self._turned_push(m, gx, gy, gd, nx, ny)
         bd = math.sqrt(m.node_dx * m.node_dx + m.node_dy * m.node_dy)
-        if ud < 1e-9 or bd < 1e-9:
+        if dist is None or bd < 1e-9:
             return vx, vy
-        nx = -self.side * uy / ud  # normal to own side of the line
-        ny = self.side * ux / ud
-        dist = -(m.centre_dx * nx + m.centre_dy * ny)
         band = self.null_band
         if dist >= band:
             return vx, vy
@@ -266,23 +261,20 @@ class TrimController(ToggleController):
             vy += w * pr * (ty - ry)
         return vx, vy
 
-    def _turned_push(self, m, gx, gy, gd):
+    def _turned_push(self, m, gx, gy, gd, nx, ny):
         """Eq. 6's repulsion, except that the share of each push that points back against the
         goal direction (a trim_sideways fraction of it) is turned sideways, keeping its size:
         an obstacle in the way makes the agent step round it instead of holding it back while
         the other five go on and drag its corner down. Within trim_contact of the obstacle, and
         with no goal, the push is Eq. 6's. Head on (sideways share under 0.3 of the backward
-        one) the agent steps to its own side of its Fig. 10 line."""
+        one) the agent steps to its own side of its Fig. 10 line, (nx, ny) its normal."""
         if gd <= self.goal_tol or self.sideways <= 0.0:
             return ToggleController._obstacle_term(self, m, gx, gy, gd)
         ux = gx / gd  # goal direction, and lx, ly: to its left
         uy = gy / gd
         lx = -uy
         ly = ux
-        # own side of the Fig. 10 line, for the head-on case
-        cx = m.node_dx - m.centre_dx
-        cy = m.node_dy - m.centre_dy
-        own = 1.0 if self.side * (cx * ly - cy * lx) > 0.0 else -1.0
+        own = 1.0 if nx * lx + ny * ly > 0.0 else -1.0  # own side, for the head-on case
         f = self.sideways
         vx = vy = 0.0
         for k in range(m.n_obs):

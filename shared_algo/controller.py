@@ -140,19 +140,25 @@ class ToggleController:
             c = self.min_clear
         return self.k2 / (c * c * d), c
 
-    def _compression_rule(self, m, vx, vy):
-        # Fig. 10: stay on own side of the line through the node's and the load centre's
-        # floor projections. u: unit vector centre -> node; n: unit normal to own side.
-        ux = m.node_dx - m.centre_dx
+    def _fig10_line(self, m):
+        """The Fig. 10 line through the node's and the load centre's floor projections:
+        (nx, ny) its unit normal towards own side and dist own distance to it [m], + on own
+        side; (0.0, 0.0, None) when the two projections coincide."""
+        ux = m.node_dx - m.centre_dx  # centre -> node
         uy = m.node_dy - m.centre_dy
         ud = math.sqrt(ux * ux + uy * uy)
         if ud < 1e-9:
+            return 0.0, 0.0, None
+        nx = -self.side * (uy / ud)
+        ny = self.side * (ux / ud)
+        return nx, ny, -(m.centre_dx * nx + m.centre_dy * ny)
+
+    def _compression_rule(self, m, vx, vy):
+        # Fig. 10: stay on own side of the line through the node's and the load centre's
+        # floor projections.
+        nx, ny, dist = self._fig10_line(m)
+        if dist is None:
             return vx, vy
-        ux /= ud
-        uy /= ud
-        nx = -self.side * uy
-        ny = self.side * ux
-        dist = -(m.centre_dx * nx + m.centre_dy * ny)  # own distance to the line, + on own side
         if dist < self.margin:
             # inside the margin the velocity across the line must point back out, the more so
             # the deeper in: a barrier, since the line itself moves with the load
