@@ -7,7 +7,8 @@ three obstacle returns), the `trim` controller's step on the same Measurement, s
 the firmware's budget, Omni.drive (world velocity -> limited wheel speeds) under
 the MicroPython unix port with the robot's heap (-X heapsize=64K), loading shared_algo as
 mpy-cross bytecode the way `pack deploy --mpy` puts it on a robot (compiling the sources
-needs more heap than running them), and the same code under CPython for comparison. Prints us/step and bytes/step.
+needs more heap than running them), and the same code under CPython for comparison. Prints
+us/step and bytes/step.
 
 How it measures, inside the interpreter under test (one script, _BENCH, for both):
 - time: `steps` calls in a loop (median of 3 such runs), gc enabled as on the robot, so collections are part of the
