@@ -165,7 +165,13 @@ def do_hil(args):
             out[i] = v
         return out
 
+    from shared_algo.controller import CONTROLLERS
     sc = _scenario(args.scenario)
+    if args.controller is not None:
+        if args.controller not in CONTROLLERS:
+            raise PackError("--controller: %r is not one a robot can run (known: %s)"
+                            % (args.controller, ", ".join(sorted(CONTROLLERS))))
+        sc.controller = args.controller
     robots = {}
     for flag, field, items, hi in (("--loss-robot", "loss", args.loss_robot, 1.0),
                                    ("--delay-robot", "delay_ms", args.delay_robot, float("inf"))):
@@ -185,7 +191,7 @@ def do_hil(args):
     try:
         summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s, clock=args.clock, world=args.world,
                                      link=link, telemetry_hz=args.telemetry_hz,
-                                     reply_timeout_s=args.reply_timeout_s)
+                                     reply_timeout_s=args.reply_timeout_s, mpy=args.mpy)
     except hil.HilError as e:
         raise PackError(str(e).splitlines()[0]) from None
     finally:
@@ -231,6 +237,10 @@ def add_hil(p):
     p.add_argument("--scenario", default="balance", help="built-in scenario name or a TOML file")
     p.add_argument("--mode", choices=("onboard", "offboard"), default="onboard",
                    help="onboard: robots run the controller; offboard: the host does (the paper's lab)")
+    p.add_argument("--controller", help="controller name (default: the scenario's)")
+    p.add_argument("--mpy", action="store_true",
+                   help="robots run the firmware compiled by mpy-cross, as `pack deploy --mpy` "
+                        "leaves a board")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, default) or realtime (wall clock, link model)")
     p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")

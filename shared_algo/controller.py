@@ -2,6 +2,7 @@
 # goal attraction, the compression rule of Fig. 10, a speed limit and a stop band.
 # One instance per agent; it sees only that agent's Measurement (shared_algo.sensing).
 
+import gc
 import math
 
 from shared_algo.params import side_of
@@ -185,15 +186,22 @@ CONTROLLER_IDS = tuple(sorted(CONTROLLERS))  # wire ids, in the order firmware/a
 
 
 def controller_class(name):
-    """The class registered under `name` (importing its module on first use)."""
+    """The class registered under `name` (importing its module on first use; CONTROLLERS keeps
+    the "module:Class" text, which the deploy reads to know what goes on a board)."""
     if name not in CONTROLLERS:
         raise ValueError("unknown controller %r (known: %s)" % (name, ", ".join(sorted(CONTROLLERS))))
     c = CONTROLLERS[name]
     if isinstance(c, str):
+        if c in _LOADED:
+            return _LOADED[c]
         mod, cls = c.split(":")
-        c = getattr(__import__(mod, None, None, (cls,)), cls)
-        CONTROLLERS[name] = c
+        gc.collect()  # a robot compiling the module from source needs its heap in one piece
+        _LOADED[c] = getattr(__import__(mod, None, None, (cls,)), cls)
+        return _LOADED[c]
     return c
+
+
+_LOADED = {}  # "module:Class" -> the class, once imported
 
 
 def parameter_defaults():

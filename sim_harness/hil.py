@@ -186,8 +186,8 @@ class Session:
     def pids(self):
         return [r.proc.pid for r in self.robots]
 
-    def start(self, cfg, heap):
-        self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key))
+    def start(self, cfg, heap, mpy=False):
+        self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy))
 
     def close(self):
         """Kill every robot by its pid and close the sockets; never raises."""
@@ -385,7 +385,7 @@ class Session:
 
 # -- the run ------------------------------------------------------------------------------------
 def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0, on_tick=None,
-            clock="lockstep", link=None, telemetry_hz=100.0, world="direct"):
+            clock="lockstep", link=None, telemetry_hz=100.0, world="direct", mpy=False):
     """Run scenario `sc` host-in-the-loop; returns (summary dict, Trace).
     clock: "lockstep" or "realtime"; link: the link model (realtime only, see the module
     docstring); telemetry_hz: the robots' telemetry rate in real time (lockstep answers every
@@ -393,7 +393,9 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     world: "direct" (the simulator's state goes straight to the one sensing function) or
     "motive" (lockstep only: the simulator's bodies are served by a fake Motive over real
     NatNet, and the relay - NatNet client, state estimate, sensing, wire - talks to the robots,
-    exactly as in the lab)."""
+    exactly as in the lab).
+    mpy: the robots run the firmware compiled by mpy-cross, as `pack deploy --mpy` leaves a
+    board (trim compiled from source needs almost all of a 100 KB heap at its import)."""
     if world not in ("direct", "motive"):
         raise HilError("world must be direct or motive, not %r" % world)
     if world == "motive" and clock != "lockstep":
@@ -435,7 +437,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
             cfg = {"id": i, "clock": clock, "mode": mode, "preset": sc.preset, "controller": sc.controller}
             if clock == "realtime":
                 cfg["telemetry_hz"] = telemetry_hz
-            ses.start(cfg, heap)
+            ses.start(cfg, heap, mpy)
         gains = {k: params[k] for k in wire_fmt.GAIN_NAMES}
         for i, r in enumerate(ses.robots):
             for op, arg in ((wire.SET_GAINS, gains), (wire.ARM, None), (wire.START, None)):

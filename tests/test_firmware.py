@@ -275,9 +275,12 @@ def test_telemetry_rate_and_newest_setpoint_wins():
         assert 12 <= n <= 25, n
 
 
-@pytest.mark.parametrize("controller", ["toggle", "trim"])
-def test_short_soak_free_heap_does_not_trend_down(controller):
-    r = soak.soak(3000, heap="100K", controller=controller)
+# trim as a robot running it is deployed (`pack deploy --mpy`): compiled from source, its import
+# needs nearly all of a 100 KB heap (firmware/README.md)
+@pytest.mark.parametrize("controller, mpy", [("toggle", False), ("trim", True)])
+def test_short_soak_free_heap_does_not_trend_down(controller, mpy):
+    r = soak.soak(3000, heap="100K", controller=controller, mpy=mpy)
+    assert r["mpy"] is mpy
     assert r["iterations"] == 3000 and r["rejected"] == 0
     assert r["collections"] >= 10, r
     # a leak of one 16-byte block per loop would be -16000 per 1000 iterations

@@ -22,9 +22,11 @@ from host.fleet.errors import FleetError
 from host.fleet.link import Link
 from host.fleet.unixboard import UnixBoard, find_micropython
 from shared_algo import wire
+from shared_algo.controller import CONTROLLERS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PASSWORD = "w1fi-secret-deploy"
+N = len(firmware.board_files("linux")) + 2  # files on a unix "board": modules, config, key
 pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
 
 
@@ -38,12 +40,13 @@ def free_udp_port():
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A provisioned pack home (robots 0 and 1 on a free UDP port), PACK_HOME set to it."""
+    """A provisioned pack home (robots 0 and 1 on a free UDP port; robot 1 runs trim), PACK_HOME
+    set to it."""
     tmp = tmp_path_factory.mktemp("lab")
     port = free_udp_port()
     (tmp / "pack.toml").write_text(
         "[pack]\nwifi_ssid = \"pack-lab\"\nport = %d\nmotor_pins = [[25, 26], [27, 14], [32, 33]]"
-        "\n[[robot]]\nid = 0\n[[robot]]\nid = 1\n" % port)
+        "\n[[robot]]\nid = 0\n[[robot]]\nid = 1\ncontroller = \"trim\"\n" % port)
     env = dict(os.environ, PACK_HOME=str(tmp / "home"), PACK_WIFI_PASSWORD=PASSWORD)
     r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack",
                         str(tmp / "pack.toml")], cwd=ROOT, env=env, capture_output=True,
@@ -85,6 +88,30 @@ def sha(data):
     return hashlib.sha256(data).hexdigest()
 
 
+def run_board(board, rid, port, banner):
+    """Start main.py from a deployed board folder, as the ESP32 does; check its banner, that
+    it answers a signed ping and reports its firmware version; stop it."""
+    console = board / "console.txt"
+    with open(console, "wb") as f:
+        proc = subprocess.Popen([find_micropython(), "-X", "heapsize=100K", "main.py"],
+                                cwd=board, stdout=f, stderr=subprocess.STDOUT)
+    try:
+        t_end = time.monotonic() + 10
+        while b"pack-%d: " % rid not in console.read_bytes() and time.monotonic() < t_end:
+            assert proc.poll() is None, console.read_text()
+            time.sleep(0.02)
+        assert "pack-%d: idle; %s; udp 127.0.0.1:%d" % (rid, banner, port) \
+            in console.read_text(), console.read_text()
+        with Link(home.load_key()) as ln:
+            acks = ln.command({rid: ("127.0.0.1", port)}, wire.PING, deadline_s=2.0)
+            assert acks[rid].result == "ok", console.read_text()
+            tel = ln.telemetry([rid], 1.0)
+        assert tel[rid][1]["fw"] == firmware.version() and tel[rid][1]["state"] == 0
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
 def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
     env, port = lab
     board = board_from(tmp_path)
@@ -92,7 +119,7 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
         r = pack(["deploy", "--port", b.url, "--robot-id", "0", "--resume", "--mpy"], env)
         assert r.returncode == 0, r.stdout + r.stderr
         out = r.stdout
-        assert "-> robot 0: linux, 13 files: 13 copied, 0 up to date; modules as .mpy " \
+        assert "-> robot 0: linux, %d files: %d copied, 0 up to date; modules as .mpy " % (N, N) + \
             "(mpy-cross -march=x64)" in out
         assert "self-test: linux, MicroPython 1.29" in out
         assert "firmware %d.%d.%d, wire v%d; config ok (id 0, udp port %d" % (
@@ -105,7 +132,7 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
         names = sorted(str(p.relative_to(board)) for p in board.rglob("*") if p.is_file())
         assert names == sorted(["app.mpy", "config.json", "fwconfig.mpy", "hal_unix.mpy",
                                 "key.hex", "main.py"] + ["shared_algo/" + n[:-3] + ".mpy"
-                                                        for n in firmware.SHARED_FILES])
+                                                        for n in firmware.SHARED_FILES + ("adaptive.py",)])
         for bpath, src in firmware.board_files("linux"):
             if bpath == "main.py":
                 assert (board / bpath).read_bytes() == src.read_bytes()
@@ -120,28 +147,11 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
         # again: nothing to copy (the board hashes its files, compared with the host's)
         r = pack(["deploy", "--port", b.url, "--robot-id", "0", "--resume", "--mpy"], env)
         assert r.returncode == 0, r.stderr
-        assert "13 files: 0 copied, 13 up to date" in r.stdout
+        assert "%d files: 0 copied, %d up to date" % (N, N) in r.stdout
         assert b.alive()
 
     # the "board" runs what was deployed: main.py from its folder, as on the ESP32
-    console = board / "console.txt"
-    with open(console, "wb") as f:
-        proc = subprocess.Popen([find_micropython(), "-X", "heapsize=100K", "main.py"],
-                                cwd=board, stdout=f, stderr=subprocess.STDOUT)
-    try:
-        t_end = time.monotonic() + 10
-        while b"pack-0: " not in console.read_bytes() and time.monotonic() < t_end:
-            assert proc.poll() is None, console.read_text()
-            time.sleep(0.02)
-        assert "pack-0: idle; onboard toggle/lab; udp 127.0.0.1:%d" % port in console.read_text()
-        with Link(home.load_key()) as ln:
-            acks = ln.command({0: ("127.0.0.1", port)}, wire.PING, deadline_s=2.0)
-            assert acks[0].result == "ok", console.read_text()
-            tel = ln.telemetry([0], 1.0)
-        assert tel[0][1]["fw"] == firmware.version() and tel[0][1]["state"] == 0
-    finally:
-        proc.kill()
-        proc.wait(timeout=10)
+    run_board(board, 0, port, "onboard toggle/lab")
 
 
 def test_a_changed_config_is_the_only_file_copied_and_a_running_app_is_interrupted(
@@ -159,7 +169,7 @@ def test_a_changed_config_is_the_only_file_copied_and_a_running_app_is_interrupt
                        heap="100K") as b:
             lines = []
             deploy.deploy_one(b.url, 0, use_mpy=True, resume=True, out=lines.append)
-            assert "13 files: 1 copied (config.json), 12 up to date" in lines[0]
+            assert "%d files: 1 copied (config.json), %d up to date" % (N, N - 1) in lines[0]
             assert json.loads((board / "config.json").read_text())["timeout_ms"] == 300
     finally:
         home.write_secret(cfg, saved)
@@ -224,9 +234,11 @@ def test_several_boards_in_one_call(lab, deployed, tmp_path):
         r = pack(["deploy", "--port", b0.url, "--robot-id", "0", "--port", b1.url,
                   "--robot-id", "1", "--resume", "--mpy"], env)
         assert r.returncode == 0, r.stderr
-        assert "-> robot 0: linux, 13 files: 0 copied, 13 up to date" in r.stdout
-        assert "-> robot 1: linux, 13 files: 13 copied, 0 up to date" in r.stdout
+        assert "-> robot 0: linux, %d files: 0 copied, %d up to date" % (N, N) in r.stdout
+        assert "-> robot 1: linux, %d files: %d copied, 0 up to date" % (N, N) in r.stdout
         assert json.loads((board1 / "config.json").read_text())["id"] == 1
+    run_board(board1, 1, port, "onboard trim/lab")  # robot 1 runs trim (the pack file)
+    with UnixBoard(board) as b0:
         r = pack(["deploy", "--port", b0.url, "--robot-id", "0", "--port", "/dev/ttyUSB97",
                   "--robot-id", "1", "--resume", "--mpy"], env)
     assert r.returncode == 1
@@ -250,7 +262,8 @@ def _local_imports(path, known):
 
 @pytest.mark.parametrize("platform, hal", [("esp32", "hal_esp32"), ("linux", "hal_unix")])
 def test_the_deploy_list_is_what_the_firmware_imports(platform, hal):
-    """Every local module main.py (and boot.py) reach is deployed, and nothing else."""
+    """Every local module main.py (and boot.py) reach is deployed, the controllers the registry
+    imports by name too, and nothing else."""
     mods = {p.stem: p for p in firmware.FIRMWARE.glob("*.py") if p.stem != "soak"}
     mods.update({"shared_algo." + p.stem: p for p in firmware.SHARED.glob("*.py")
                  if p.stem != "__init__"})
@@ -266,6 +279,8 @@ def test_the_deploy_list_is_what_the_firmware_imports(platform, hal):
                  if not (n.startswith("hal_") and n != hal)]
         if m.startswith("shared_algo."):
             todo.append("shared_algo")
+        if m == "shared_algo.controller":  # the registry imports a controller's module by name
+            todo += [c.split(":")[0] for c in CONTROLLERS.values() if isinstance(c, str)]
     want = {str(mods[m].relative_to(ROOT)).replace("firmware/", "") for m in seen}
     got = {b for b, _ in firmware.board_files(platform)}
     assert got == want

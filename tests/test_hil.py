@@ -25,6 +25,23 @@ def test_scenario_succeeds_and_matches_pure_simulation(name, mode):
     assert summary["final_tilt_deg"] < 2.0
 
 
+def test_cli_hil_runs_trim_on_the_robots_as_deployed(tmp_path, capsys):
+    # the robots run trim from .mpy bytecode (`pack deploy --mpy`), the simulator the same code
+    out = tmp_path / "hil.json"
+    rc = main(["hil", "--scenario", "balance", "--controller", "trim", "--mpy", "--compare",
+               "--json", str(out)])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["success"] and rep["settle_s"] < 1.0
+    assert rep["max_deviation_from_sim_m"] < 1e-6
+    assert all(r["rejected"] == 0 and r["missed"] == 0 for r in rep["per_robot"])
+    assert "robot 5: sent 750, answered 750" in capsys.readouterr().out
+    rc = main(["hil", "--controller", "oracle", "--json", str(out)])
+    assert rc != 0
+    assert "--controller: 'oracle' is not one a robot can run (known: toggle, trim)" \
+        in capsys.readouterr().err
+
+
 def test_cli_hil_writes_report(tmp_path, capsys):
     out = tmp_path / "hil.json"
     rc = main(["hil", "--scenario", "balance", "--duration-s", "3", "--compare", "--json", str(out)])

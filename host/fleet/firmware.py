@@ -12,6 +12,7 @@ import sys
 import types
 
 from host.fleet.errors import FleetError
+from shared_algo.controller import CONTROLLERS
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
@@ -21,6 +22,10 @@ SHARED = ROOT / "shared_algo"
 # half-finished upload never starts a new entry point with old modules.
 SHARED_FILES = ("__init__.py", "params.py", "sensing.py", "controller.py", "omni.py", "wire.py",
                 "wire_fmt.py")
+# plus the module of every controller the registry imports on first use (a robot can be told to
+# run any registered controller; shared_algo/controller.py CONTROLLERS, "module:Class")
+CONTROLLER_FILES = tuple(sorted({c.split(":")[0].rsplit(".", 1)[-1] + ".py"
+                                 for c in CONTROLLERS.values() if isinstance(c, str)}))
 FIRMWARE_FILES = ("app.py", "fwconfig.py")
 HAL_FILES = {"esp32": ("boot.py", "hal_esp32.py")}  # by sys.platform of the board
 HAL_OTHER = ("hal_unix.py",)  # the unix port (host-in-the-loop, and the deploy tests)
@@ -39,7 +44,7 @@ def board_files(platform):
     """[(board path, host path)] for a board whose sys.platform is `platform`."""
     need_sources()
     hal = HAL_FILES.get(platform, HAL_OTHER)
-    out = [("shared_algo/" + n, SHARED / n) for n in SHARED_FILES]
+    out = [("shared_algo/" + n, SHARED / n) for n in SHARED_FILES + CONTROLLER_FILES]
     out += [(n, FIRMWARE / n) for n in FIRMWARE_FILES + hal]
     out.append((ENTRY, FIRMWARE / ENTRY))
     return out
