@@ -18,9 +18,8 @@ import gc
 import time
 
 from shared_algo import wire
-from shared_algo.controller import CONTROLLER_IDS, make_controller
+from shared_algo.controller import CONTROLLER_IDS, make_controller, params_for
 from shared_algo.omni import Omni
-from shared_algo.params import controller_params
 from shared_algo.sensing import Measurement
 
 try:
@@ -76,10 +75,21 @@ class Robot:
             self.rx = wire.Receiver(cfg["key"], self.id)
             self.tx = wire.Sender(cfg["key"], self.id, hal.seq0())
         if not errors:
-            self.params = controller_params(cfg["preset"])
+            self.params = self._params(cfg)
+        if not errors:
             self.ctrl = make_controller(cfg["controller"], self.id, self.params)
             self.omni = Omni(cfg["wheel_radius_m"], cfg["base_radius_m"],
                              cfg["max_wheel_speed_rad_s"], cfg["wheel_offset_rad"])
+
+    def _params(self, cfg):
+        """The preset's controller parameters with the config's `params` over them; a name the
+        controller does not take is a config error (and the fault state)."""
+        try:
+            return params_for(cfg["controller"], cfg["preset"], cfg["params"])
+        except ValueError as e:
+            self.errors.append("%s: params: %s: %s" % (self.hal.config_path(), cfg["controller"], e))
+            self.state = FAULT
+            return None
 
     # -- console -------------------------------------------------------------------------------
     def say(self, msg):
@@ -94,8 +104,9 @@ class Robot:
             self.say("fault: bad config, motors off, refusing to move (%s%s)" % (
                 where, "" if self.rx else "; cannot answer: no valid id/key"))
         else:
-            self.say("%s; %s %s/%s; %s; clock %s" % (
-                wire.STATE_NAMES[self.state], c["mode"], c["controller"], c["preset"], where,
+            self.say("%s; %s %s/%s%s; %s; clock %s" % (
+                wire.STATE_NAMES[self.state], c["mode"], c["controller"], c["preset"],
+                "".join(" %s=%g" % (k, c["params"][k]) for k in sorted(c["params"])), where,
                 c["clock"]))
 
     # -- motors --------------------------------------------------------------------------------

@@ -96,6 +96,17 @@ def three_bools(x):
     raise ValueError("must be 3 booleans (one per wheel), got " + _got(x))
 
 
+def numbers_by_name(x):
+    # {"trim_tau": 0.05, ...}: controller parameters; which names the controller takes is
+    # checked where it is made (app.py: params.controller_params names a wrong one)
+    if type(x) is dict:
+        for k in x:
+            if type(k) is not str or not _num(x[k]):
+                raise ValueError("%s: must be a number, got %s" % (k, _got(x[k])))
+        return dict((k, float(x[k])) for k in x)
+    raise ValueError("must be an object of numbers {\"name\": value, ...}, got " + _got(x))
+
+
 # field -> (check, default). None as a default means required.
 FIELDS = {
     "id": (int_in(0, N_AGENTS - 1), None),
@@ -117,6 +128,7 @@ FIELDS = {
     "motor_pwm_hz": (int_in(100, 100000), 20000),
     "clock": (one_of(("realtime", "lockstep")), "realtime"),  # lockstep: unix port only
     "bind": (text, ""),  # address the UDP socket binds; "": the HAL's (unix 127.0.0.1, ESP32 any)
+    "params": (numbers_by_name, {}),  # controller parameters over the preset's (Eq. 6, trim_*)
 }
 
 

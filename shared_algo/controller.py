@@ -5,7 +5,7 @@
 import gc
 import math
 
-from shared_algo.params import side_of
+from shared_algo.params import controller_params, side_of
 
 
 class ToggleController:
@@ -212,6 +212,13 @@ def parameter_defaults():
     for name in sorted(CONTROLLERS):
         out.update(getattr(controller_class(name), "DEFAULTS", {}))
     return out
+
+
+def params_for(name, preset, overrides):
+    """The parameters of a robot running controller `name`: the preset's, the controller's own
+    defaults (its DEFAULTS), then `overrides` (a robot's config `params`). A name the controller
+    does not take raises ValueError naming it."""
+    return controller_params(preset, getattr(controller_class(name), "DEFAULTS", None), **overrides)
 
 
 def make_controller(name, agent, params):

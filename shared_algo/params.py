@@ -97,6 +97,6 @@ def controller_params(preset=None, extra=None, **overrides):
         p["z_tol"] = g["z_tol_m"]
     for k in overrides:
         if k not in p:
-            raise ValueError("unknown controller parameter %r" % k)
+            raise ValueError("unknown controller parameter %r (known: %s)" % (k, " ".join(sorted(p))))
         p[k] = float(overrides[k])
     return p

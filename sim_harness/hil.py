@@ -46,7 +46,7 @@ import time
 from collections import deque
 
 from shared_algo import omni, wire, wire_fmt
-from shared_algo.controller import make_controller
+from shared_algo.controller import make_controller, params_for
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, sense
 from sim_harness.metrics import Metrics
@@ -415,10 +415,14 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     pack, headings = start.pack, start.headings
     g = sc.geometry
     params = sc.controller_params()
-    unsent = sorted(k for k in sc.gains if k not in wire_fmt.GAIN_NAMES)
+    # set_gains carries Eq. 6's six gains; the rest reach a robot through its config's params
+    unsent = dict((k, sc.gains[k]) for k in sc.gains if k not in wire_fmt.GAIN_NAMES)
     if mode == "onboard" and unsent:
-        raise HilError("%s: controller.%s: set_gains carries only %s to the robots; run it offboard"
-                       % (sc.name, unsent[0], ", ".join(wire_fmt.GAIN_NAMES)))
+        try:
+            params_for(sc.controller, sc.preset, unsent)
+        except ValueError as e:
+            raise HilError("%s: controller: %s (a robot running %s takes its own parameters only)"
+                           % (sc.name, e, sc.controller)) from None
     key = os.urandom(32)  # a fresh pack key per session, never written outside the temp folders
     dt = 1.0 / sc.rate_hz
     n_steps = int(round((horizon_s if horizon_s is not None else sc.duration_s) * sc.rate_hz))
@@ -434,7 +438,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     timing = {}
     try:
         for i in range(N_AGENTS):
-            cfg = {"id": i, "clock": clock, "mode": mode, "preset": sc.preset, "controller": sc.controller}
+            cfg = {"id": i, "clock": clock, "mode": mode, "preset": sc.preset, "controller": sc.controller,
+                   "params": unsent if mode == "onboard" else {}}
             if clock == "realtime":
                 cfg["telemetry_hz"] = telemetry_hz
             ses.start(cfg, heap, mpy)

@@ -96,6 +96,24 @@ def test_onboard_measurement_gives_the_shared_algo_wheel_speeds():
             assert tel["state"] == wire.STATE_NAMES.index("running") and tel["mode"] == 0
 
 
+def test_config_params_set_the_robots_controller():
+    p = controller_params("lab", k1=0.3, v_max=0.05)
+    ctrl = make_controller("toggle", 3, p)
+    out = [0.0, 0.0, 0.0]
+    with Firmware(dict(LOCKSTEP, params={"k1": 0.3, "v_max": 0.05})) as fw:
+        assert "onboard toggle/lab k1=0.3 v_max=0.05;" in fw.wait_console("clock", 5.0)
+        running(fw)
+        for i, z in enumerate((0.40, 0.41, 0.39)):
+            pkt = fw.tx.measurement(fw.rid, example_measurement(node_z=z, t=0.02 * i))
+            seen = decoded(pkt)
+            fw.send(pkt)
+            tel = fw.expect(wire.TELEMETRY)
+            vx, vy = ctrl.step(seen)
+            omni().drive(vx, vy, 0.0, seen.heading, out)
+            assert close(tel["wheels"], out), (i, tel["wheels"], out)
+            assert math.hypot(vx, vy) <= 0.05 + 1e-9
+
+
 def test_offboard_velocity_gives_the_expected_wheel_speeds():
     om = omni()
     out = [0.0, 0.0, 0.0]
@@ -190,6 +208,9 @@ def test_forged_packets_get_no_answer_in_lockstep():
     ("preset", "moon", "preset: must be one of lab, paper-sim, got 'moon'"),
     ("telemetry_hz", 0, "telemetry_hz: must be a number in (0, 100], got 0"),
     ("wheel_radius", 0.03, "wheel_radius: unknown field"),
+    ("params", [1], "params: must be an object of numbers"),
+    ("params", {"k1": "x"}, "params: k1: must be a number, got 'x'"),
+    ("params", {"trim_tau": 0.1}, "params: toggle: unknown controller parameter 'trim_tau' (known: "),
 ])
 def test_bad_config_refuses_to_move_and_names_the_field(field, value, message):
     cfg = dict(LOCKSTEP)

@@ -40,13 +40,14 @@ def free_udp_port():
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A provisioned pack home (robots 0 and 1 on a free UDP port; robot 1 runs trim), PACK_HOME
-    set to it."""
+    """A provisioned pack home (robots 0 and 1 on a free UDP port; robot 1 runs trim with a
+    parameter of its own), PACK_HOME set to it."""
     tmp = tmp_path_factory.mktemp("lab")
     port = free_udp_port()
     (tmp / "pack.toml").write_text(
         "[pack]\nwifi_ssid = \"pack-lab\"\nport = %d\nmotor_pins = [[25, 26], [27, 14], [32, 33]]"
-        "\n[[robot]]\nid = 0\n[[robot]]\nid = 1\ncontroller = \"trim\"\n" % port)
+        "\n[[robot]]\nid = 0\n[[robot]]\nid = 1\ncontroller = \"trim\"\n"
+        "params = {trim_tau = 0.08}\n" % port)
     env = dict(os.environ, PACK_HOME=str(tmp / "home"), PACK_WIFI_PASSWORD=PASSWORD)
     r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack",
                         str(tmp / "pack.toml")], cwd=ROOT, env=env, capture_output=True,
@@ -237,7 +238,7 @@ def test_several_boards_in_one_call(lab, deployed, tmp_path):
         assert "-> robot 0: linux, %d files: 0 copied, %d up to date" % (N, N) in r.stdout
         assert "-> robot 1: linux, %d files: %d copied, 0 up to date" % (N, N) in r.stdout
         assert json.loads((board1 / "config.json").read_text())["id"] == 1
-    run_board(board1, 1, port, "onboard trim/lab")  # robot 1 runs trim (the pack file)
+    run_board(board1, 1, port, "onboard trim/lab trim_tau=0.08")  # as its pack file says
     with UnixBoard(board) as b0:
         r = pack(["deploy", "--port", b0.url, "--robot-id", "0", "--port", "/dev/ttyUSB97",
                   "--robot-id", "1", "--resume", "--mpy"], env)

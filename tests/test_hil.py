@@ -74,10 +74,24 @@ def test_world_motive_refuses_polygons():
         hil.run_hil(scenario.load("narrow-passage"), world="motive", horizon_s=0.1)
 
 
-def test_onboard_refuses_a_parameter_the_wire_cannot_carry():
-    # set_gains carries Eq. 6's six gains only: a robot would silently run trim_tau's default
+def test_onboard_robots_take_the_controllers_own_parameters_from_their_config():
+    # set_gains carries Eq. 6's six gains; trim_* reach the robots through config.json's params
     sc = scenario.load("balance")
     sc.controller = "trim"
     sc.gains["trim_tau"] = 0.2
-    with pytest.raises(hil.HilError, match=r"controller\.trim_tau: set_gains carries only k1, k2"):
+    sc.gains["trim_speed"] = 0.05
+    s, trace = hil.run_hil(sc, horizon_s=3.0, mpy=True)
+    assert s["success"] or s["failures"] == ["goal_not_reached"], s["failures"]
+    ref = runner.run(sc, horizon_s=3.0)
+    assert hil.max_deviation_m(trace, ref.trace) < 1e-6  # the robots ran with these values
+    default = scenario.load("balance")
+    default.controller = "trim"
+    assert hil.max_deviation_m(trace, runner.run(default, horizon_s=3.0).trace) > 1e-3
+
+
+def test_onboard_refuses_a_parameter_the_robots_controller_does_not_take():
+    sc = scenario.load("balance")  # the toggle
+    sc.gains["trim_tau"] = 0.2
+    with pytest.raises(hil.HilError, match=r"balance: controller: unknown controller parameter "
+                                           r"'trim_tau' .*a robot running toggle"):
         hil.run_hil(sc, horizon_s=0.1)

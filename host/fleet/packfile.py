@@ -24,6 +24,7 @@ import tomllib
 
 from host.fleet import firmware
 from host.fleet.errors import FleetError
+from shared_algo.controller import params_for
 
 PACK_ONLY = ("name", "broadcast")
 ROBOT_ONLY = ("id", "address")
@@ -172,8 +173,14 @@ def load(path):
 
 
 def check_config(cfg, where, key_path):
-    """The firmware's own check of a robot config (ESP32 rules) -> [error lines]."""
+    """The firmware's own check of a robot config (ESP32 rules), and of its params as the robot
+    makes its controller (firmware/app.py) -> [error lines]."""
     fw = firmware.fwconfig()
     raw = dict(cfg, key_file=str(key_path))
-    _, errors = fw.check(raw, where, firmware.esp32_hal())
+    got, errors = fw.check(raw, where, firmware.esp32_hal())
+    if not errors:
+        try:
+            params_for(got["controller"], got["preset"], got["params"])
+        except ValueError as e:
+            errors.append("%s: params: %s: %s" % (where, got["controller"], e))
     return errors
