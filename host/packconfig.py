@@ -130,7 +130,9 @@ def parse(doc, path="<pack config>"):
     ctl = doc.get("controller", {})
     for k, v in ctl.items():
         if k not in algo_params.CONTROLLER_DEFAULTS and k not in parameter_defaults():
-            raise PackConfigError("%s: controller.%s: unknown controller parameter" % (path, k))
+            known = sorted(set(algo_params.CONTROLLER_DEFAULTS) | set(parameter_defaults()))
+            raise PackConfigError("%s: controller.%s: unknown controller parameter (known: %s)"
+                                  % (path, k, ", ".join(known)))
         cfg.gains[k] = _num("%s: controller.%s" % (path, k), v)
     _load_section(cfg, doc.get("load"), path)
     _robots_section(cfg, doc.get("robots"), path)

@@ -182,6 +182,7 @@ def test_status_warns_when_rates_fall(tmp_path):
     ("[load]\ncorners = ['a']", "load.corners"),
     ("[load]\nbody = 'l'\n[[robots]]\nid = 9\nbody = 'r'", "robots"),
     ("[colour]\nx = 1", "colour"),
+    ("[controller]\ntrim_tauu = 0.1", "controller.trim_tauu: unknown controller parameter (known: "),
 ])
 def test_bad_pack_config_names_the_field(tmp_path, text, field):
     p = tmp_path / "bad.toml"
