@@ -159,6 +159,30 @@ def _ratio(a, b):
     return None if a is None or b is None or b <= 0.0 else a / b
 
 
+BOOTSTRAP = 2000  # resamples of the ratio's confidence interval
+
+
+def ratio_ci95(mine, ref, seed):
+    """95% confidence interval of median(mine) / median(ref) over paired trials (mine[k] and
+    ref[k] are trial k of two controllers; None: never got there): percentile bootstrap,
+    resampling trials, both controllers with the same draw. None if either never gets there.
+    A median of times in whole ticks moves in steps, so the interval is in steps too."""
+    import numpy as np
+    a = np.array([np.nan if v is None else v for v in mine], dtype=float)
+    b = np.array([np.nan if v is None else v for v in ref], dtype=float)
+    if np.isnan(a).all() or np.isnan(b).all():
+        return None
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), size=(BOOTSTRAP, len(a)))
+    with np.errstate(all="ignore"):
+        r = np.nanmedian(a[idx], axis=1) / np.nanmedian(b[idx], axis=1)
+    r = r[np.isfinite(r)]
+    if not len(r):
+        return None
+    lo, hi = np.percentile(r, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
 def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("nominal",), seed=1,
                 workers=None, preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, push_cm=0.0,
                 push_at_s=5.0, progress=True, keep_trials=False):
@@ -202,6 +226,9 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
             f = figs[name]
             f["ratio_below_to_oracle"] = None if ref is None else _ratio(
                 f["below_2deg_s"]["median"], ref["below_2deg_s"]["median"])
+            f["ratio_below_to_oracle_ci95"] = None if ref is None else ratio_ci95(
+                [t["first_below_2deg_s"] for t in results[(ci, name)]],
+                [t["first_below_2deg_s"] for t in results[(ci, "oracle")]], seed)
             f["ratio_stays_to_oracle"] = None if ref is None else _ratio(
                 f["stays_below_s"]["median"], ref["stays_below_s"]["median"])
             row = {"noise_mm": nz, "loss": ls, "placement": pl, "controller": name}
@@ -240,18 +267,20 @@ def _f(v, fmt="%.2f"):
 def table(rep):
     """The report as one fixed-width text table."""
     push = rep.get("push_cm", 0.0) > 0.0
-    head = ("%5s %5s %-8s %-8s %7s %6s %6s %6s %6s %6s %6s %5s %5s %7s %7s" % (
+    head = ("%5s %5s %-8s %-8s %7s %6s %6s %6s %6s %6s %-9s %6s %5s %5s %7s %7s" % (
         "noise", "loss", "place", "control", "success", "b.med", "b.p95", "s.med", "s.p95",
-        "xo.b", "xo.s", "coll", "compr", "err.mm", "trav.m"))
+        "xo.b", "xo.b.95%", "xo.s", "coll", "compr", "err.mm", "trav.m"))
     if push:
         head += " %6s %6s %5s" % ("rec.md", "rec.95", "norec")
     lines = [head]
     for r in rep["cells"]:
         b, s = r["below_2deg_s"], r["stays_below_s"]
-        line = ("%5g %5g %-8s %-8s %6.1f%% %6s %6s %6s %6s %6s %6s %5d %5d %7s %7s" % (
+        ci = r.get("ratio_below_to_oracle_ci95")
+        line = ("%5g %5g %-8s %-8s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %5d %5d %7s %7s" % (
             r["noise_mm"], r["loss"], r["placement"][:8], r["controller"][:8], 100.0 * r["success_rate"],
             _f(b["median"]), _f(b["p95"]), _f(s["median"]), _f(s["p95"]),
-            _f(r["ratio_below_to_oracle"]), _f(r["ratio_stays_to_oracle"]), r["collisions"],
+            _f(r["ratio_below_to_oracle"]), "-" if ci is None else "%.2f-%.2f" % tuple(ci),
+            _f(r["ratio_stays_to_oracle"]), r["collisions"],
             r["compression_violation_trials"], _f(r["node_error_end_mm"]["median"], "%.1f"),
             _f(r["travel_m"]["median"], "%.3f")))
         if push:
@@ -259,7 +288,7 @@ def table(rep):
             line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
         lines.append(line)
     lines.append("b: time to below %g deg [s]; s: time after which it stays below [s]; xo: median over "
-                 "the oracle's; coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
+                 "the oracle's (xo.b.95%%: its 95%% interval, paired bootstrap over the trials); coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
                  "median node height error at the end; trav.m: median of the farthest-travelling agent"
                  % rep["tilt_bound_deg"] + ("; rec: recovery after the %g cm push at %g s [s], "
                                             "norec: never stayed below again" % (rep["push_cm"], rep["push_at_s"])

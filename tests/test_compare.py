@@ -5,6 +5,7 @@ import argparse
 import json
 import math
 import random
+import statistics
 
 import pytest
 
@@ -98,10 +99,27 @@ def test_compare_grid_and_table():
             assert set(c[k]) >= {"median", "p95"}
         if c["controller"] == "oracle":
             assert c["ratio_below_to_oracle"] == 1.0 and c["success_rate"] == 1.0
+            assert c["ratio_below_to_oracle_ci95"] == [1.0, 1.0]
     text = compare.table(rep)
     assert text.count("\n") == len(rep["cells"]) + 1 and "oracle" in text
     with pytest.raises(ValueError):
         compare.run_compare(["toggle", "nope"], 1, progress=False)
+
+
+def test_ratio_interval_is_paired_seeded_and_brackets_the_ratio():
+    rng = random.Random(7)
+    ref = [0.3 + 0.02 * rng.randrange(6) for _ in range(400)]
+    assert compare.ratio_ci95([2.0 * v for v in ref], ref, 1) == pytest.approx([2.0, 2.0])
+    mine = [v + 0.02 * rng.randrange(8) for v in ref]
+    lo, hi = compare.ratio_ci95(mine, ref, 1)
+    point = statistics.median(mine) / statistics.median(ref)
+    assert lo <= point <= hi and hi - lo > 0.01
+    assert compare.ratio_ci95(mine, ref, 1) == [lo, hi]  # seeded
+    lo4, hi4 = compare.ratio_ci95(mine[:40], ref[:40], 1)  # ten times fewer trials: wider
+    assert hi4 - lo4 > hi - lo
+    # a trial that never got below the bound is left out of that controller's median
+    assert compare.ratio_ci95([None] + mine[1:], ref, 1) is not None
+    assert compare.ratio_ci95([None] * 5, ref[:5], 1) is None
 
 
 def test_push_is_recovered_from():
