@@ -58,6 +58,7 @@ def board_folder(d):
     """Fill folder d with the firmware as `pack deploy --mpy` puts it on a unix-port board
     (modules compiled by mpy-cross, main.py as source); returns the path of its main.py."""
     from host.fleet import firmware, mpy
+    from host.fleet.errors import FleetError
     for bpath, src in firmware.board_files("linux"):
         dst = pathlib.Path(d) / bpath
         dst.parent.mkdir(parents=True, exist_ok=True)
@@ -66,7 +67,10 @@ def board_folder(d):
             continue
         key = (bpath, src.stat().st_mtime_ns)
         if key not in _COMPILED:  # six robots of one HIL session share one compile
-            _COMPILED[key] = mpy.compile_file(src, bpath)
+            try:
+                _COMPILED[key] = mpy.compile_file(src, bpath)
+            except FleetError as e:
+                raise RuntimeError(str(e)) from None
         dst.with_suffix(".mpy").write_bytes(_COMPILED[key])
     return pathlib.Path(d) / firmware.ENTRY
 
@@ -85,7 +89,11 @@ class FirmwareProcess:
         self.dir = tempfile.mkdtemp(prefix="fw-")
         main = MAIN
         if mpy:  # as `pack deploy --mpy` leaves a board: its files, compiled, run from its folder
-            main = board_folder(self.dir)
+            try:
+                main = board_folder(self.dir)
+            except BaseException:
+                shutil.rmtree(self.dir, ignore_errors=True)
+                raise
         self.key = key
         self.cfg = dict(cfg)
         self.cfg.setdefault("port", free_port())

@@ -187,7 +187,10 @@ class Session:
         return [r.proc.pid for r in self.robots]
 
     def start(self, cfg, heap, mpy=False):
-        self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy))
+        try:
+            self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy))
+        except RuntimeError as e:  # no micropython, mpy-cross failed, no banner in time
+            raise HilError("robot %s: %s" % (cfg["id"], e)) from None
 
     def close(self):
         """Kill every robot by its pid and close the sockets; never raises."""
@@ -208,7 +211,12 @@ class Session:
         for r in self.robots:
             rc = r.proc.poll()
             if rc is not None:
-                raise HilError("robot %d: its process ended (exit %s):\n%s" % (r.rid, rc, r.console()[-2000:]))
+                out = r.console()
+                last = ([ln for ln in out.splitlines() if ln.strip()] or ["no output"])[-1].strip()
+                if last.startswith("MemoryError"):
+                    last += " (out of heap: as mpy-cross bytecode, --mpy, the firmware needs less)"
+                raise HilError("robot %d: its process ended (exit %s): %s\n%s" % (
+                    r.rid, rc, last, out[-2000:]))
 
     # -- commands ------------------------------------------------------------------------------
     def command(self, i, op, arg=None, timeout_s=None):
@@ -448,6 +456,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
             for op, arg in ((wire.SET_GAINS, gains), (wire.ARM, None), (wire.START, None)):
                 res = ses.command(i, op, arg)
                 if res != "ok":
+                    if res is None and r.proc.poll() is not None:
+                        ses.check_alive()  # it has gone: say why
                     raise HilError("robot %d: %s was answered %r:\n%s" % (r.rid, wire.OP_NAMES[op], res, r.console()))
         tilt = pack.tilt_deg()
         metrics.observe(0.0, tilt, pack, 1.0)

@@ -443,3 +443,17 @@ def test_esp32_hal_under_micropython_with_stand_in_machine_and_network():
         r = subprocess.run([exe, "-X", "heapsize=100K", "-c", script],
                            cwd=d, env=env, capture_output=True, text=True, timeout=30)
     assert r.returncode == 0 and "ESP32 HAL OK" in r.stdout, r.stdout + r.stderr
+
+
+def test_a_failed_compile_is_one_error_and_leaves_no_folder(monkeypatch):
+    from host.fleet import mpy
+    from host.fleet.errors import FleetError
+
+    def broken(src, name, march=None):
+        raise FleetError("mpy-cross %s: SyntaxError" % name)
+    monkeypatch.setattr(mpy, "compile_file", broken)
+    monkeypatch.setattr(soak, "_COMPILED", {})
+    before = set(os.listdir(tempfile.gettempdir()))
+    with pytest.raises(RuntimeError, match=r"^mpy-cross shared_algo/.*\.py: SyntaxError$"):
+        Firmware(LOCKSTEP, mpy=True)
+    assert {d for d in os.listdir(tempfile.gettempdir()) if d.startswith("fw-")} <= before

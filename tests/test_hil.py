@@ -95,3 +95,14 @@ def test_onboard_refuses_a_parameter_the_robots_controller_does_not_take():
     with pytest.raises(hil.HilError, match=r"balance: controller: unknown controller parameter "
                                            r"'trim_tau' .*a robot running toggle"):
         hil.run_hil(sc, horizon_s=0.1)
+
+
+def test_a_robot_that_dies_at_start_is_named_with_its_error():
+    # trim compiled from source does not fit a 60 KB heap: the robot's MemoryError, in one line
+    sc = scenario.load("balance")
+    sc.controller = "trim"
+    with pytest.raises(hil.HilError) as e:
+        hil.run_hil(sc, heap="60K", horizon_s=0.2)
+    first = str(e.value).splitlines()[0]
+    assert first.startswith("robot 0: its process ended (exit 1): MemoryError: "), first
+    assert "--mpy" in first
