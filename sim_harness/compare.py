@@ -21,6 +21,7 @@ import os
 import random
 import statistics
 import time
+import warnings
 
 from shared_algo.params import side_of
 from sim_harness import montecarlo, parallel, runner
@@ -174,7 +175,8 @@ def ratio_ci95(mine, ref, seed):
         return None
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(a), size=(BOOTSTRAP, len(a)))
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # a resample with no arrival: NaN, dropped
         r = np.nanmedian(a[idx], axis=1) / np.nanmedian(b[idx], axis=1)
     r = r[np.isfinite(r)]
     if not len(r):
