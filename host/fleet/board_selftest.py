@@ -1,6 +1,7 @@
 # Runs ON the board (MicroPython), sent by `pack deploy` through the raw REPL after the upload:
 # imports what main.py imports, checks config.json and the key with the firmware's own check,
-# turns the motors off, and prints one line "SELFTEST {...}" that the host reads. It starts no
+# makes the robot's controller as the app will (its module, its params), turns the motors off,
+# and prints one line "SELFTEST {...}" that the host reads. It starts no
 # network and no app. Also runs on the unix port (host-in-the-loop, the deploy tests).
 
 
@@ -32,7 +33,11 @@ def _selftest():
             import hashlib
             r["key_id"] = binascii.hexlify(
                 hashlib.sha256(b"robotic-pack key id" + key).digest()).decode()[:8]
+        robot = None if errors else (cfg["controller"], cfg["id"], cfg["preset"], cfg["params"])
         del cfg, key
+        del sys.modules["fwconfig"]  # as main.py does, before the app makes its controller
+        del fwconfig
+        gc.collect()
         if sys.platform == "esp32" and pins:
             import machine
             for p in pins:  # both bridge inputs low: the wheels coast
@@ -46,6 +51,10 @@ def _selftest():
         r["fw"] = "%d.%d.%d" % app.FW
         from shared_algo import wire
         r["wire"] = wire.VERSION
+        if robot is not None:  # the controller the app will make, with the config's params
+            from shared_algo.controller import make_controller, params_for
+            make_controller(robot[0], robot[1], params_for(robot[0], robot[2], robot[3]))
+            r["controller_made"] = robot[0]
         import os
         r["nomain"] = "nomain" in os.listdir()
     except Exception as e:  # MemoryError, ImportError, SyntaxError: told to the host
