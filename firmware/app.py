@@ -220,7 +220,13 @@ class Robot:
                 return INVALID
             if self.state == RUNNING:
                 return REFUSED  # stop first: a new controller starts from scratch
-            self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+            try:
+                self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+            except MemoryError:  # compiling its module from source: the old controller stays
+                gc.collect()
+                self.say("set_controller %s: out of heap loading it (deploy with --mpy)"
+                         % CONTROLLER_IDS[arg])
+                return ERROR
             return OK
         if op == wire.SET_GOAL:
             # The robot cannot place a world-frame goal: it knows no absolute position, only

@@ -13,7 +13,7 @@ import time
 import pytest
 
 from shared_algo import wire
-from shared_algo.controller import make_controller
+from shared_algo.controller import CONTROLLER_IDS, make_controller
 from shared_algo.omni import Omni
 from shared_algo.params import controller_params
 
@@ -275,6 +275,17 @@ def test_commands_gains_controller_goal_stop():
         assert fw.command(wire.SET_CONTROLLER, 0) == "ok"
         assert fw.command(wire.START) == "ok"
         assert any(fw.measurement(example_measurement(t=0.04))["wheels"])
+
+
+def test_a_controller_that_does_not_fit_the_heap_is_an_error_not_a_crash():
+    # 80 KB runs the toggle compiled from source, not trim (firmware/README.md)
+    with Firmware(LOCKSTEP, heap="80K") as fw:
+        trim = CONTROLLER_IDS.index("trim")
+        assert fw.command(wire.SET_CONTROLLER, trim) == "error"
+        assert "set_controller trim: out of heap loading it (deploy with --mpy)" in fw.console()
+        running(fw)  # still the toggle, still moving
+        tel = fw.measurement(example_measurement())
+        assert any(tel["wheels"]) and tel["state"] == wire.STATE_NAMES.index("running")
 
 
 def test_telemetry_rate_and_newest_setpoint_wins():
