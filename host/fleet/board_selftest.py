@@ -1,8 +1,8 @@
 # Runs ON the board (MicroPython), sent by `pack deploy` through the raw REPL after the upload:
 # imports what main.py imports, checks config.json and the key with the firmware's own check,
 # makes the robot's controller as the app will (its module, its params), turns the motors off,
-# and prints one line "SELFTEST {...}" that the host reads. It starts no
-# network and no app. Also runs on the unix port (host-in-the-loop, the deploy tests).
+# and prints one line "SELFTEST {...}" that the host reads. It starts no network and no app.
+# Also runs on the unix port (host-in-the-loop, the deploy tests).
 
 
 def _selftest():
