@@ -65,6 +65,8 @@ DEFAULTS = {
     "hold_s": 0.25,         # a robot holds its last velocity this long without a packet [s]
     "trim_sideways": 1.0,   # share of an obstacle's push against the goal turned sideways
     "trim_contact": 0.02,   # ... except within this clearance [m], where Eq. 6's push holds
+    "trim_turn_clear": 0.03,  # a push turned round own node towards its obstacle only beyond
+                              # this clearance [m] (fading to none at min_clearance)
     "trim_null_band": 0.3,  # within this of its Fig. 10 line [m] (fully within the margin) an
                             # obstacle's push away from own node turns round the node instead
     "trim_spread_band": 0.15,  # closer than this to its Fig. 10 line [m], a null-motion pull
@@ -87,28 +89,30 @@ class TrimController(ToggleController):
 
     def set_params(self, p):
         ToggleController.set_params(self, p)
-        d = DEFAULTS
-        self.speed = p.get("trim_speed", d["trim_speed"])
-        self.weight = p.get("trim_weight", d["trim_weight"])
-        self.tau = p.get("trim_tau", d["trim_tau"])
-        self.lam = p.get("trim_forget", d["trim_forget"])
-        self.g0 = p.get("trim_prior", d["trim_prior"])
-        self.w0 = p.get("trim_prior_w", d["trim_prior_w"])
-        self.gmin = p.get("trim_gmin", d["trim_gmin"])
-        self.gflip = p.get("trim_flip", d["trim_flip"])
-        self.gback = p.get("trim_back", d["trim_back"])
-        self.evidence = p.get("trim_evidence", d["trim_evidence"])
-        self.jump = p.get("trim_jump", d["trim_jump"])
-        self.hold = p.get("hold_s", d["hold_s"])
-        self.sideways = p.get("trim_sideways", d["trim_sideways"])
-        self.contact = p.get("trim_contact", d["trim_contact"])
-        self.null_band = p.get("trim_null_band", d["trim_null_band"])
-        self.spread_band = p.get("trim_spread_band", d["trim_spread_band"])
-        self.spread_rad = math.radians(p.get("trim_spread_deg", d["trim_spread_deg"]))
-        self.spread_gain = p.get("trim_spread_gain", d["trim_spread_gain"])
-        self.spread_speed = p.get("trim_spread_speed", d["trim_spread_speed"])
-        self.rest_tol = p.get("trim_rest", d["trim_rest"]) * self.z_tol
-        self.wake_tol = p.get("trim_wake", d["trim_wake"]) * self.z_tol
+        def get(k):
+            return p.get(k, DEFAULTS[k])
+        self.speed = get("trim_speed")
+        self.weight = get("trim_weight")
+        self.tau = get("trim_tau")
+        self.lam = get("trim_forget")
+        self.g0 = get("trim_prior")
+        self.w0 = get("trim_prior_w")
+        self.gmin = get("trim_gmin")
+        self.gflip = get("trim_flip")
+        self.gback = get("trim_back")
+        self.evidence = get("trim_evidence")
+        self.jump = get("trim_jump")
+        self.hold = get("hold_s")
+        self.sideways = get("trim_sideways")
+        self.contact = get("trim_contact")
+        self.turn_clear = get("trim_turn_clear")
+        self.null_band = get("trim_null_band")
+        self.spread_band = get("trim_spread_band")
+        self.spread_rad = math.radians(get("trim_spread_deg"))
+        self.spread_gain = get("trim_spread_gain")
+        self.spread_speed = get("trim_spread_speed")
+        self.rest_tol = get("trim_rest") * self.z_tol
+        self.wake_tol = get("trim_wake") * self.z_tol
 
     def reset(self):
         ToggleController.reset(self)
@@ -231,66 +235,77 @@ class TrimController(ToggleController):
             v = -self.spread_speed
         return -v * ry / rd, v * rx / rd
 
+    # Near own Fig. 10 line (within trim_null_band, all of it within the compression margin,
+    # fading out linearly beyond) the share of a push pointing away from own node's floor
+    # projection is turned, keeping its size, round the node (tangentially) away from the line.
+    # Moving out radially there lowers the node and pulls it, and with it the line through it,
+    # towards the agent: the agent chased its own barrier until it crossed it or was pinned
+    # against an obstacle; round the node the height stays and the distance to the line grows.
+    # A push is not turned round the node towards its own obstacle once within trim_turn_clear
+    # of it (fading to not at all at min_clearance): that drove agents into walls at full speed
+    # (courses, seeds 1-3: 24 of 180 runs with a collision, agents up to 14 cm inside; none now).
     def _obstacle_term(self, m, gx, gy, gd):
-        """_turned_push, except near own Fig. 10 line (within trim_null_band, all of it within
-        the compression margin, fading out linearly beyond): there the share of the push that
-        points away from own node's floor projection is turned, keeping its size, round the
-        node (tangentially) away from the line. Moving out radially lowers the node and pulls
-        it, and with it the line through it, towards the agent: the agent chased its own
-        barrier until it crossed it or was pinned against an obstacle; round the node the
-        height stays and the distance to the line grows."""
+        """Eq. 6's repulsion, each push turned by _turned_push and, near own Fig. 10 line,
+        round own node (see above) [m/s]."""
         nx, ny, dist = self._fig10_line(m)
-        vx, vy = self._turned_push(m, gx, gy, gd, nx, ny)
         bd = math.sqrt(m.node_dx * m.node_dx + m.node_dy * m.node_dy)
-        if dist is None or bd < 1e-9:
-            return vx, vy
         band = self.null_band
-        if dist >= band:
-            return vx, vy
-        w = 1.0 if dist <= self.margin or band <= self.margin else (band - dist) / (band - self.margin)
-        rx = -m.node_dx / bd  # own node projection -> agent
-        ry = -m.node_dy / bd
-        pr = vx * rx + vy * ry
-        if pr > 0.0:
+        w = 0.0
+        if dist is not None and bd > 1e-9 and dist < band:
+            w = 1.0 if dist <= self.margin or band <= self.margin else (band - dist) / (band - self.margin)
+            rx = -m.node_dx / bd  # own node projection -> agent
+            ry = -m.node_dy / bd
             tx = -ry  # round the node, away from the line
             ty = rx
             if tx * nx + ty * ny < 0.0:
                 tx = -tx
                 ty = -ty
-            vx += w * pr * (tx - rx)
-            vy += w * pr * (ty - ry)
-        return vx, vy
-
-    def _turned_push(self, m, gx, gy, gd, nx, ny):
-        """Eq. 6's repulsion, except that the share of each push that points back against the
-        goal direction (a trim_sideways fraction of it) is turned sideways, keeping its size:
-        an obstacle in the way makes the agent step round it instead of holding it back while
-        the other five go on and drag its corner down. Within trim_contact of the obstacle, and
-        with no goal, the push is Eq. 6's. Head on (sideways share under 0.3 of the backward
-        one) the agent steps to its own side of its Fig. 10 line, (nx, ny) its normal."""
-        if gd <= self.goal_tol or self.sideways <= 0.0:
-            return ToggleController._obstacle_term(self, m, gx, gy, gd)
-        ux = gx / gd  # goal direction, and lx, ly: to its left
-        uy = gy / gd
-        lx = -uy
-        ly = ux
-        own = 1.0 if nx * lx + ny * ly > 0.0 else -1.0  # own side, for the head-on case
-        f = self.sideways
         vx = vy = 0.0
         for k in range(m.n_obs):
             ox = m.obs_dx[k]
             oy = m.obs_dy[k]
-            s, c = self._push(ox, oy)
-            px = -s * ox
-            py = -s * oy
-            pg = px * ux + py * uy  # along the goal direction (< 0: holds the agent back)
-            if pg < 0.0 and c > self.contact:
-                pl = px * lx + py * ly
-                sg = own if abs(pl) < 0.3 * -pg else (1.0 if pl > 0.0 else -1.0)
-                pl = sg * math.sqrt(pl * pl + f * pg * pg)
-                pg *= 1.0 - f
-                px = pg * ux + pl * lx
-                py = pg * uy + pl * ly
+            px, py, c = self._turned_push(ox, oy, gx, gy, gd, nx, ny)
+            if w > 0.0:
+                pr = px * rx + py * ry
+                if pr > 0.0:
+                    wk = w
+                    if tx * ox + ty * oy > 0.0 and c < self.turn_clear:  # towards it, near
+                        lo = self.min_clear
+                        wk *= 0.0 if c <= lo else (c - lo) / (self.turn_clear - lo)
+                    px += wk * pr * (tx - rx)
+                    py += wk * pr * (ty - ry)
             vx += px
             vy += py
         return vx, vy
+
+    # The share of a push pointing back against the goal direction (a trim_sideways fraction
+    # of it) is turned sideways, keeping its size: an obstacle in the way makes the agent step
+    # round it instead of holding it back while the other five go on and drag its corner down.
+    # Within trim_contact of the obstacle, and with no goal, the push is Eq. 6's. Head on
+    # (sideways share under 0.3 of the backward one) the agent steps to its own side of its
+    # Fig. 10 line, (nx, ny) its normal.
+    def _turned_push(self, ox, oy, gx, gy, gd, nx, ny):
+        """Eq. 6's push of one return (ox, oy) [m], turned (see above): (px, py) [m/s] and
+        the clearance c [m]."""
+        s, c = self._push(ox, oy)
+        px = -s * ox
+        py = -s * oy
+        if gd <= self.goal_tol or self.sideways <= 0.0 or c <= self.contact:
+            return px, py, c
+        ux = gx / gd  # goal direction, and lx, ly: to its left
+        uy = gy / gd
+        lx = -uy
+        ly = ux
+        pg = px * ux + py * uy  # along the goal direction (< 0: holds the agent back)
+        if pg < 0.0:
+            f = self.sideways
+            pl = px * lx + py * ly
+            if abs(pl) < 0.3 * -pg:  # head on: own side of own line
+                sg = 1.0 if nx * lx + ny * ly > 0.0 else -1.0
+            else:
+                sg = 1.0 if pl > 0.0 else -1.0
+            pl = sg * math.sqrt(pl * pl + f * pg * pg)
+            pg *= 1.0 - f
+            px = pg * ux + pl * lx
+            py = pg * uy + pl * ly
+        return px, py, c

@@ -14,11 +14,11 @@ How it measures, inside the interpreter under test (one script, _BENCH, for both
 - time: `steps` calls in a loop (median of 3 such runs), gc enabled as on the robot, so collections are part of the
   cost; time.ticks_us / ticks_diff on MicroPython, perf_counter_ns on CPython. The loop's own
   overhead is included (a `for` over range allocates nothing on MicroPython).
-- bytes: gc.collect(), then gc.disable() around a short batch (_ALLOC_BATCH calls), and the
-  gc.mem_alloc() delta divided by the batch. With the collector off nothing is freed, so the
-  delta is every byte the calls allocated (MicroPython's 16-byte blocks: boxed floats, result
-  tuples). The batch is short because 2000 steps with the collector off would not fit in 64 KB.
-  CPython has no gc.mem_alloc: shown as "-".
+- bytes: gc.collect(), then gc.disable() around one call, and the gc.mem_alloc() delta; the
+  median of _ALLOC_BATCH such calls. With the collector off nothing is freed, so the delta is
+  every byte the call allocated (MicroPython's 16-byte blocks: boxed floats, result tuples).
+  One call at a time, because a trim step allocates about 8 KB and a few of them with the
+  collector off would not fit in 64 KB beside the code. CPython has no gc.mem_alloc: shown as "-".
 
 Importable: `main(argv)` returns an exit status, for `pack bench`.
 """
@@ -68,14 +68,15 @@ def bench(name, fn, arg):
     us = sorted(runs)[REPEAT // 2]  # median
     per = "-"
     if hasattr(gc, "mem_alloc"):
-        gc.collect()
-        gc.disable()
-        a0 = gc.mem_alloc()
-        for _ in range(BATCH):
+        got = []
+        for _ in range(BATCH):  # one call at a time: a batch of trim steps fills 64 KB
+            gc.collect()
+            gc.disable()
+            a0 = gc.mem_alloc()
             fn(arg)
-        a1 = gc.mem_alloc()
-        gc.enable()
-        per = "%%d" %% ((a1 - a0) // BATCH)
+            got.append(gc.mem_alloc() - a0)
+            gc.enable()
+        per = "%%d" %% sorted(got)[BATCH // 2]  # median
     print("RESULT %%s %%.2f %%s" %% (name, us, per))
 
 
@@ -223,7 +224,7 @@ def main(argv=None):
     except (RuntimeError, subprocess.TimeoutExpired) as e:
         print("bench: %s" % e, file=sys.stderr)
         return 1
-    print("%d steps each; bytes/step over %d steps with gc disabled" % (
+    print("%d steps each; bytes/step: median of %d single steps with gc disabled" % (
         args.steps, min(_ALLOC_BATCH, args.steps)))
     print(table(rows))
     return 0

@@ -1,5 +1,6 @@
 # `trim` near its Fig. 10 line (shared_algo/adaptive.py): an obstacle's outward push turns round
-# the own node, and a null-motion pull brings the agent back round its node. A module of its
+# the own node (never into that obstacle), and a null-motion pull brings the agent back round
+# its node. A module of its
 # own: with test_adaptive.py it would not compile in the robot's 64 KB heap.
 # Runs under CPython (pytest) and MicroPython (tests/algo/run.py).
 
@@ -53,3 +54,23 @@ def test_near_its_line_a_null_motion_pulls_it_back_round_its_node():
     far = (N[0] + 0.21 * 0.0, N[1] - 0.21)  # 90 degrees off: far from the line, no pull
     assert trim().step(meas(far, P["node_z"], goal=FAR_GOAL)) == trim(trim_spread_speed=0.0).step(
         meas(far, P["node_z"], goal=FAR_GOAL))
+
+
+def test_near_its_line_a_push_is_not_turned_into_its_own_obstacle():
+    # the obstacle lies between the node and the way round it (away from the line): turning its
+    # outward push round the node would drive the agent into it. 5 mm from it, trim keeps Eq. 6's
+    # push (away from the obstacle); with trim_turn_clear at min_clearance it turns it, into it
+    a, out = _near_line()
+    tx, ty = out[1], -out[0]  # round the node, away from the line (own side is y < 0)
+    ox, oy = 0.3 * tx - out[0], 0.3 * ty - out[1]  # mostly towards the node, a little round
+    n = (ox * ox + oy * oy) ** 0.5
+    ox, oy = ox / n, oy / n
+    d = 0.06 + 0.005
+    m = meas(a, P["node_z"], goal=FAR_GOAL, obs=((ox * d, oy * d),))
+    into = lambda w: w[0] * ox + w[1] * oy
+    assert into(trim().step(m)) < -0.05, trim().step(m)
+    old = trim(trim_turn_clear=params.CONTROLLER_DEFAULTS["min_clearance"]).step(m)
+    assert into(old) > 0.01 and old[0] * old[0] + old[1] * old[1] > 0.09 ** 2, old  # full speed
+    # 10 cm away the push is turned round the node as before
+    far = meas(a, P["node_z"], goal=FAR_GOAL, obs=((ox * 0.16, oy * 0.16),))
+    assert trim().step(far) == trim(trim_turn_clear=0.0).step(far)
