@@ -9,7 +9,9 @@ Starts `micropython -X heapsize=100K firmware/main.py` with a lockstep unix conf
 soon as the robot has answered the previous with telemetry. Prints the iterations, the wall
 time and the loop rate, the robot's own loop time (telemetry loop_us: decode, controller,
 kinematics), the free heap after garbage collection at the start, middle and end, a
-least-squares slope of that free heap against the iteration count, and the allocation per loop.
+least-squares slope of that free heap against the iteration count, its sustained trend (the
+smaller of the falls between the medians of the run's thirds: a leak lowers both, a one-time step
+only one), and the allocation per loop.
 
 How the heap figures are read from the telemetry's free_heap (gc.mem_free() as each telemetry
 packet is built, so once per loop): between two collections free heap falls by what one loop
@@ -255,11 +257,23 @@ def heap_figures(samples):
         target = samples[0][0] + frac * (samples[-1][0] - samples[0][0])
         return min(after_gc, key=lambda p: abs(p[0] - target))[1]
 
+    # sustained trend: the median after-gc free heap of each third of the run; a leak lowers
+    # both later thirds, a one-time step (a cache filled, a fragment split) only one of them
+    i0, i1 = samples[0][0], samples[-1][0]
+    third = (i1 - i0) / 3.0 or 1.0
+    med = []
+    for k in range(3):
+        v = sorted(f for i, f in after_gc if i0 + k * third <= i <= i0 + (k + 1) * third)
+        med.append(v[len(v) // 2] if v else None)
+    sustained = None
+    if None not in med:
+        sustained = max(med[1] - med[0], med[2] - med[1]) / third * 1000.0
     return {
         "collections": n,
         "start": near(0.0), "middle": near(0.5), "end": near(1.0),
         "min_after_gc": min(f for _, f in after_gc), "max_after_gc": max(f for _, f in after_gc),
         "slope_per_1000": slope * 1000.0,
+        "sustained_per_1000": sustained,
         "alloc_per_loop": falls[len(falls) // 2] if falls else None,
     }
 
@@ -312,6 +326,9 @@ def report(r):
             r["collections"]),
         "trend             %+.2f bytes per 1000 iterations (least squares, after-gc samples)" % (
             r["slope_per_1000"]),
+        "sustained trend   %s bytes per 1000 iterations (the smaller fall between the thirds' "
+        "medians: a leak lowers both, a one-time step one)" % (
+            "-" if r["sustained_per_1000"] is None else "%+.2f" % r["sustained_per_1000"]),
         "allocation/loop   %s bytes (median fall of free heap between loops)" % (
             r["alloc_per_loop"],),
         "rejected packets  %d" % r["rejected"],

@@ -315,9 +315,30 @@ def test_short_soak_free_heap_does_not_trend_down(controller, mpy):
     assert r["mpy"] is mpy
     assert r["iterations"] == 3000 and r["rejected"] == 0
     assert r["collections"] >= 10, r
-    # a leak of one 16-byte block per loop would be -16000 per 1000 iterations
-    assert r["slope_per_1000"] > -500.0, r
+    # a leak of one 16-byte block per loop would be -16000 per 1000 iterations; the sustained
+    # trend is not moved by a one-time step (test_heap_figures_tell_a_leak_from_a_step)
+    assert r["sustained_per_1000"] > -500.0, r
     assert r["end"] > r["start"] - 2 * r["alloc_per_loop"] - 1024, r
+
+
+def _heap_samples(n, after, alloc=1000):
+    # one sample per loop: free heap falls by `alloc` a loop, a collection every 4 loops
+    # brings it back to after(i), what is live then
+    out, free = [], after(0)
+    for i in range(n):
+        free = after(i) if i % 4 == 0 else free - alloc
+        out.append((i, free))
+    return out
+
+
+def test_heap_figures_tell_a_leak_from_a_step():
+    flat = soak.heap_figures(_heap_samples(3000, lambda i: 40000))
+    assert flat["sustained_per_1000"] == 0.0 and flat["alloc_per_loop"] == 1000
+    step = soak.heap_figures(_heap_samples(3000, lambda i: 40000 - (2700 if i > 1400 else 0)))
+    assert step["slope_per_1000"] < -500.0  # the least-squares slope calls a one-time step a leak
+    assert step["sustained_per_1000"] == 0.0
+    leak = soak.heap_figures(_heap_samples(3000, lambda i: 40000 - 16 * (i // 4)))  # 4 B a loop
+    assert leak["sustained_per_1000"] == pytest.approx(-4000.0, rel=0.01)
 
 
 # -- the ESP32 HAL, run under MicroPython against stand-ins for machine and network -------------
