@@ -50,7 +50,7 @@ import random
 import statistics
 import time
 
-from shared_algo.params import N_AGENTS, side_of
+from shared_algo.params import N_AGENTS, geometry, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
 from sim_harness import montecarlo, parallel, runner
 from sim_harness.placement import PlacementError, start_configuration
@@ -185,12 +185,12 @@ def _behind(rng, L, ok, goal_fp):
         if rng.random() < 0.5:
             r = rng.uniform(0.06, 0.25)
             u = L - goal_fp - CLEAR_M - r - back
-            discs, polys, what = [(u, off, r)], [], {"disc_r_m": r}
+            discs, polys, what = [(u, off, r)], [], {"disc_r_m": r, "width_m": 2 * r}
         else:
             length, th = rng.uniform(0.2, 0.8), rng.uniform(0.05, 0.12)
             u = L - goal_fp - CLEAR_M - th / 2 - back
             discs, polys = [], [_rect(u - th / 2, u + th / 2, off - length / 2, off + length / 2)]
-            what = {"wall_m": length}
+            what = {"wall_m": length, "width_m": length}
         if u > 0.5 * L and ok(discs=discs, polys=polys):
             what.update(offset_m=off, at_m=u)
             return discs, polys, what
@@ -272,7 +272,16 @@ def make_course(k, seed=1, preset="paper-sim"):
     k3 = sc.controller_params()["k3"]
     sc.duration_s = round(TIME_FACTOR * L / k3 + TIME_MARGIN_S, 1)
     params = dict(params, goal_dist_m=L, tilt_deg=sc.tilt_deg, footprint_m=fp_start)
+    if family == "behind":
+        params["fits_under"] = params["width_m"] <= straddle_gap(g)
     return Course(k, family, sc, params)
+
+
+def straddle_gap(geometry):
+    """The widest gap [m] a node's two agents can open footprint to footprint (each on its
+    rod's reach, on opposite sides of the node): an obstacle wider than this cannot pass
+    under the load between the two agents of the node behind it, so the pack must go round."""
+    return 2.0 * (geometry["reach_m"] - geometry["agent_radius_m"])
 
 
 def generate(n=20, seed=1, preset="paper-sim"):
@@ -468,8 +477,11 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
     per = {}
     for name in controllers:
         mine = [r for r in runs if r["controller"] == name]
+        behind = [r for r in mine if r["family"] == "behind"]
         per[name] = dict(group_figures(mine), families={
-            f: group_figures([r for r in mine if r["family"] == f]) for f in FAMILIES})
+            f: group_figures([r for r in mine if r["family"] == f]) for f in FAMILIES},
+            behind_split={"fits_under": group_figures([r for r in behind if r["params"]["fits_under"]]),
+                          "go_round": group_figures([r for r in behind if not r["params"]["fits_under"]])})
     best = max(controllers, key=lambda c: per[c]["success_rate"])
     return {
         "courses": n, "seed": seed, "preset": preset, "controllers": list(controllers),
@@ -502,7 +514,14 @@ def table(rep):
         p = rep["per_controller"][name]
         lines.append("%s: %d of %d courses (%.0f%%)" % (name, p["successes"], p["courses"], 100 * p["success_rate"]))
         lines.append("  " + head)
-        for f, g in list(p["families"].items()) + [("all", p)]:
+        split = p.get("behind_split", {})
+        rows = []
+        for f, g in p["families"].items():
+            rows.append((f, g))
+            if f == "behind":
+                rows += [(" " + k.replace("fits_under", "under").replace("go_round", "round"), split[k])
+                         for k in ("fits_under", "go_round") if k in split]
+        for f, g in rows + [("all", p)]:
             if not g["courses"]:
                 continue
             lines.append("  %-9s %3d/%-3d %7s s %7s %9s %9s %9s  %s%s" % (
@@ -510,6 +529,8 @@ def table(rep):
                 _fmt(g["max_tilt_deg"]), _fmt(g["max_carry_tilt_deg"], "%.2f"),
                 _fmt(g["min_agent_clearance_m"], "%.3f"), _fmt(g["min_obstacle_clearance_m"], "%.3f"),
                 _reasons(g["failures"]), " (%s)" % _reasons(g["stuck_modes"]) if g["stuck_modes"] else ""))
+    lines.append("behind: under = the obstacle fits between a node's two agents (at most %.2f m across), "
+                 "round = the pack must go round it" % straddle_gap(geometry(rep["preset"])))
     lines.append("best: %s %.0f%% (target 95%%: %s); the paper's lab: 12 of 15 (80%%); wall %.1f s on %d workers"
                  % (rep["best"], 100 * rep["best_success_rate"], "met" if rep["meets_95"] else "NOT met",
                     rep["wall_s"], rep["workers"]))

@@ -6,6 +6,7 @@ import json
 import math
 import random
 
+from shared_algo import params
 from shared_algo.params import N_AGENTS
 from sim_harness import courses, runner, scenario
 from sim_harness.placement import check_start, start_configuration
@@ -35,6 +36,19 @@ def test_generator_is_deterministic_and_covers_every_family():
         assert 2.5 <= d <= 4.0 and 0.0 <= sc.tilt_deg <= 10.0
         assert sc.duration_s >= d / sc.controller_params()["k3"]
     assert {c.params["density_per_m2"] for c in a if c.family == "clutter"} == set(courses.DENSITIES)
+
+
+def test_behind_obstacles_are_told_apart_by_whether_they_fit_under_the_load():
+    # a node's two agents, each at its rod's reach on either side of the node, leave at most
+    # 2 (reach - radius) between their footprints: 0.30 m on paper-sim
+    g = params.geometry("paper-sim")
+    gap = courses.straddle_gap(g)
+    assert math.isclose(gap, 2 * (g["reach_m"] - g["agent_radius_m"])) and 0.29 < gap < 0.31
+    behind = [c for c in courses.generate(40, seed=1) if c.family == "behind"]
+    assert {c.params["fits_under"] for c in behind} == {True, False}
+    for c in behind:
+        w = 2 * c.params["disc_r_m"] if "disc_r_m" in c.params else c.params["wall_m"]
+        assert c.params["width_m"] == w and c.params["fits_under"] == (w <= gap)
 
 
 def test_every_start_is_valid_and_clear_of_obstacles():
@@ -154,6 +168,9 @@ def test_small_benchmark_has_the_report_fields_on_any_worker_count(tmp_path, cap
             assert k in p, k
         assert set(p["families"]) == set(courses.FAMILIES)
         assert p["courses"] == 4
+        split = p["behind_split"]
+        assert split["fits_under"]["courses"] + split["go_round"]["courses"] == \
+            p["families"]["behind"]["courses"]
     # 12 s is too short for any course: every run fails on time, by reason
     assert all(("timeout" in r["reasons"]) != ("stalled" in r["reasons"]) for r in rep1["runs"])
     assert {"best", "best_success_rate", "meets_95", "paper_lab_reference"} <= set(rep1)
