@@ -53,6 +53,7 @@ def lab(tmp_path_factory):
                         str(tmp / "pack.toml")], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+    assert "onboard trim/lab trim_tau=0.08," in r.stdout  # robot 1, as its robot will say
     old = os.environ.get("PACK_HOME")
     os.environ["PACK_HOME"] = env["PACK_HOME"]
     yield env, port

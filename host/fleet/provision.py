@@ -94,9 +94,10 @@ def provision(pack_path, new_key=False, out=print):
         if errs:
             raise FleetError(errs)
         pins = " ".join("%d,%d" % tuple(p) for p in got["motor_pins"])
-        out("robot %d: %s (hostname pack-%d, udp port %d, %s %s/%s, pins %s): checked by "
+        params = "".join(" %s=%g" % (k, got["params"][k]) for k in sorted(got["params"]))
+        out("robot %d: %s (hostname pack-%d, udp port %d, %s %s/%s%s, pins %s): checked by "
             "firmware/fwconfig.py, ok" % (rid, d / "config.json", rid, got["port"], got["mode"],
-                                          got["controller"], got["preset"], pins))
+                                          got["controller"], got["preset"], params, pins))
     out("pack file kept as %s; next: `pack flash --port PORT --firmware ESP32_GENERIC-*.bin`, "
         "then `pack deploy --port PORT --robot-id N`" % (h / "pack.toml"))
     return pack
