@@ -20,6 +20,7 @@ import time
 from shared_algo import wire
 from shared_algo.controller import CONTROLLER_IDS, make_controller, params_for
 from shared_algo.omni import Omni
+from shared_algo.params import params_text
 from shared_algo.sensing import Measurement
 
 try:
@@ -106,7 +107,7 @@ class Robot:
         else:
             self.say("%s; %s %s/%s%s; %s; clock %s" % (
                 wire.STATE_NAMES[self.state], c["mode"], c["controller"], c["preset"],
-                "".join(" %s=%g" % (k, c["params"][k]) for k in sorted(c["params"])), where,
+                params_text(c["params"]), where,
                 c["clock"]))
 
     # -- motors --------------------------------------------------------------------------------

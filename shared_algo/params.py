@@ -81,6 +81,11 @@ CONTROLLER_DEFAULTS = {
 }
 
 
+def params_text(overrides):
+    """A robot's config params as its banner shows them: " k1=0.3 trim_tau=0.08"."""
+    return "".join(" %s=%g" % (k, overrides[k]) for k in sorted(overrides))
+
+
 def controller_params(preset=None, extra=None, **overrides):
     """Controller parameters for a preset (node height, footprint) with overrides applied.
     extra: a controller's own parameters and their defaults (controller.parameter_defaults()),

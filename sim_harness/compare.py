@@ -290,7 +290,8 @@ def table(rep):
             line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
         lines.append(line)
     lines.append("b: time to below %g deg [s]; s: time after which it stays below [s]; xo: median over "
-                 "the oracle's (xo.b.95%%: its 95%% interval, paired bootstrap over the trials); coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
+                 "the oracle's (xo.b.95%%: its 95%% interval, paired bootstrap over the trials); "
+                 "coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
                  "median node height error at the end; trav.m: median of the farthest-travelling agent"
                  % rep["tilt_bound_deg"] + ("; rec: recovery after the %g cm push at %g s [s], "
                                             "norec: never stayed below again" % (rep["push_cm"], rep["push_at_s"])

@@ -514,13 +514,12 @@ def table(rep):
         p = rep["per_controller"][name]
         lines.append("%s: %d of %d courses (%.0f%%)" % (name, p["successes"], p["courses"], 100 * p["success_rate"]))
         lines.append("  " + head)
-        split = p.get("behind_split", {})
         rows = []
         for f, g in p["families"].items():
             rows.append((f, g))
-            if f == "behind":
-                rows += [(" " + k.replace("fits_under", "under").replace("go_round", "round"), split[k])
-                         for k in ("fits_under", "go_round") if k in split]
+            if f == "behind" and "behind_split" in p:
+                rows += [(" under", p["behind_split"]["fits_under"]),
+                         (" round", p["behind_split"]["go_round"])]
         for f, g in rows + [("all", p)]:
             if not g["courses"]:
                 continue

@@ -16,6 +16,7 @@ import sys
 
 from host.fleet import firmware, home, packfile
 from host.fleet.errors import FleetError
+from shared_algo.params import params_text
 
 ENV_SSID = "PACK_WIFI_SSID"
 ENV_PASSWORD = "PACK_WIFI_PASSWORD"
@@ -94,7 +95,7 @@ def provision(pack_path, new_key=False, out=print):
         if errs:
             raise FleetError(errs)
         pins = " ".join("%d,%d" % tuple(p) for p in got["motor_pins"])
-        params = "".join(" %s=%g" % (k, got["params"][k]) for k in sorted(got["params"]))
+        params = params_text(got["params"])  # as the robot's banner will show them
         out("robot %d: %s (hostname pack-%d, udp port %d, %s %s/%s%s, pins %s): checked by "
             "firmware/fwconfig.py, ok" % (rid, d / "config.json", rid, got["port"], got["mode"],
                                           got["controller"], got["preset"], params, pins))
