@@ -38,6 +38,8 @@ def do_sim(args):
         sc.seed = args.seed
     if args.duration_s is not None:
         sc.duration_s = args.duration_s
+    if args.route is not None:
+        sc.route = args.route
     try:
         run = runner.run(sc, controller=args.controller)
     except (PlacementError, ValueError) as e:
@@ -48,6 +50,8 @@ def do_sim(args):
     fig = plots.run_figure(run, out / ("%s.png" % sc.name))
     summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
                    seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
+    summary["route"] = None if run.route is None else {
+        "length_m": run.route.length_m, "round": run.route.routed, "path": run.route.path}
     summary["jacobian_condition"] = record.jacobian_conditions(run)
     _write_json(args.json or out / ("%s.json" % sc.name), summary)
     print(record.summary_text(run))
@@ -64,6 +68,9 @@ def add_sim(p):
     p.add_argument("--controller", help="controller name (default: the scenario's)")
     p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--route", choices=("straight", "planned"),
+                   help="override the scenario's goal.route: planned heads along a route round the "
+                   "obstacles too wide to pass under the load")
     p.add_argument("--out", default="out", help="folder for the trajectory, figure and summary")
     p.add_argument("--json", help="also write the summary here")
 

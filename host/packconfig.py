@@ -35,6 +35,8 @@ class PackConfig:
     rate_hz: float = 50.0            # packets to each robot per second (at most one per frame)
     sensor_range_m: float = 0.35
     goal: tuple | None = None        # goal of the load centre [m]; None: hold where it is
+    route: str = "straight"          # "planned": head along a route round the obstacles too wide
+                                     # to pass under the load (host.route), replanned as they move
     tilt_stop_deg: float = 15.0      # the pack stops beyond this tilt
     frame_timeout_ms: float = 100.0  # no mocap frame for this long: every robot stops
     min_mocap_hz: float = 60.0       # status warns below these rates
@@ -102,7 +104,7 @@ def parse(doc, path="<pack config>"):
     _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller"})
     pk = doc.get("pack", {})
     _known("%s: pack" % path, pk, {"preset", "mode", "controller", "key_file", "rate_hz", "sensor_range_m",
-                                   "goal", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz"})
+                                   "goal", "route", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz"})
     cfg.preset = _str("%s: pack.preset" % path, pk.get("preset", cfg.preset))
     if cfg.preset not in algo_params.PRESETS:
         raise PackConfigError("%s: pack.preset: unknown preset %r (known: %s)"
@@ -124,6 +126,10 @@ def parse(doc, path="<pack config>"):
         if not (isinstance(g, list) and len(g) == 2):
             raise PackConfigError("%s: pack.goal: expected [x, y] in metres, got %r" % (path, g))
         cfg.goal = (_num("%s: pack.goal[0]" % path, g[0]), _num("%s: pack.goal[1]" % path, g[1]))
+    from host.route import ROUTES
+    cfg.route = pk.get("route", cfg.route)
+    if cfg.route not in ROUTES:
+        raise PackConfigError("%s: pack.route: expected one of %s, got %r" % (path, ", ".join(ROUTES), cfg.route))
     mc = dict(doc.get("mocap", {}))
     cfg.source = _str("%s: mocap.source" % path, mc.pop("source", cfg.source))
     cfg.source_options = mc

@@ -3,6 +3,10 @@ sensing function, shared_algo.sensing.sense) -> a signed wire packet to that rob
 mode (the paper's lab setup) the relay runs six independent shared_algo controllers, each fed
 only its own robot's measurement, and sends velocity commands instead.
 
+With `route = "planned"` the goal each robot is told is a point along a route round the
+obstacles too wide to pass under the load (host.route), planned at the first tracked frame and
+again when a tracked obstacle moves; when no way round is left the pack is stopped.
+
 Safety: a robot whose rigid body loses tracking gets a stop; when the load loses tracking, when
 frames stop for frame_timeout_ms, or when the load tilts past tilt_stop_deg, every robot gets a
 stop (robots also halt by themselves after their own 250 ms without a valid packet). Stops are
@@ -14,10 +18,14 @@ import math
 import socket
 import time
 
+from host.route import Route, RouteError
 from shared_algo import wire
 from shared_algo.controller import make_controller
-from shared_algo.params import N_AGENTS
+from shared_algo.params import N_AGENTS, geometry
 from shared_algo.sensing import Measurement, PackState, sense
+
+REPLAN_S = 1.0        # route "planned": replanned at most this often ...
+REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
 
 
 def yaw_of(q):
@@ -73,6 +81,10 @@ class Relay:
         if cfg.goal is not None:
             self.state.goal_x, self.state.goal_y = cfg.goal
         self.goal_set = cfg.goal is not None
+        self.route = None  # host.route.Route while route = "planned"
+        self.route_at = None  # when it was planned [s, self.now()]
+        self.route_discs = None  # the obstacles it was planned round
+        self.plans = 0
         self.meas = [Measurement() for _ in range(N_AGENTS)]
         self.controllers = ([make_controller(cfg.controller, i, self.params) for i in range(N_AGENTS)]
                             if cfg.mode == "offboard" else None)
@@ -144,6 +156,8 @@ class Relay:
             self.stop_pack("the load lost tracking")
         elif self.tilt_deg > self.cfg.tilt_stop_deg:
             self.stop_pack("load tilt %.1f deg is past the %.1f deg limit" % (self.tilt_deg, self.cfg.tilt_stop_deg))
+        elif self.cfg.route == "planned" and self.cfg.goal is not None and self.pack_stop is None:
+            self.steer(now)
         if self.pack_stop is None:
             period = 1.0 / self.cfg.rate_hz
             for i, link in enumerate(self.links):
@@ -167,6 +181,25 @@ class Relay:
                 link.sent += 1
                 link.sent_times.append(now)
         self.latencies.append(self.now() - snap.received_s)
+
+    def steer(self, now):
+        """Route "planned": tell the robots the route's carrot instead of the goal. The route is
+        planned from the load centre at the first tracked frame, and again (at most once per
+        REPLAN_S) when a tracked obstacle has moved REPLAN_MOVE_M, come or gone; with no way
+        round the pack is stopped, the reason being the route's."""
+        st = self.state
+        if self.route is None or (now - self.route_at >= REPLAN_S and _moved(self.route_discs, st.discs)):
+            cx = (st.nx[0] + st.nx[1] + st.nx[2]) / 3.0
+            cy = (st.ny[0] + st.ny[1] + st.ny[2]) / 3.0
+            try:
+                self.route = Route((cx, cy), self.cfg.goal, st.discs, [], geometry(self.cfg.preset))
+            except RouteError as e:
+                self.route = None
+                self.stop_pack(str(e))
+                return
+            self.route_at, self.route_discs = now, list(st.discs)
+            self.plans += 1
+        self.route.aim(st)
 
     def on_silence(self):
         """Call when no frame came: after frame_timeout_ms every robot gets a stop."""
@@ -240,6 +273,9 @@ class Relay:
                "latency_ms_p50": 1000 * lat[len(lat) // 2] if lat else None,
                "latency_ms_p99": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
                "tilt_deg": self.tilt_deg, "pack_stop": self.pack_stop, "robots": [], "warnings": []}
+        if self.route is not None:
+            out["route"] = {"length_m": self.route.length_m, "round": self.route.routed, "plans": self.plans,
+                            "aim": [self.state.goal_x, self.state.goal_y]}
         if self.frames and mocap_hz < self.cfg.min_mocap_hz:
             out["warnings"].append("mocap rate %.0f Hz is below %.0f Hz" % (mocap_hz, self.cfg.min_mocap_hz))
         for link in self.links:
@@ -254,6 +290,15 @@ class Relay:
         return out
 
 
+def _moved(old, new):
+    """Whether the tracked obstacles differ: one more or fewer, or one moved or resized by more
+    than REPLAN_MOVE_M (in the order the config lists them)."""
+    if len(old) != len(new):
+        return True
+    return any(math.hypot(a[0] - b[0], a[1] - b[1]) > REPLAN_MOVE_M or abs(a[2] - b[2]) > REPLAN_MOVE_M
+               for a, b in zip(old, new))
+
+
 def status_line(s):
     """One line for the terminal."""
     parts = ["mocap %3.0f Hz" % s["mocap_hz"]]
@@ -261,6 +306,9 @@ def status_line(s):
         parts.append("relay p50/p99 %.2f/%.2f ms" % (s["latency_ms_p50"], s["latency_ms_p99"]))
     if s["tilt_deg"] is not None:
         parts.append("tilt %.1f deg" % s["tilt_deg"])
+    if s.get("route"):
+        r = s["route"]
+        parts.append("route %.1f m round %d (plan %d)" % (r["length_m"], r["round"], r["plans"]))
     for r in s["robots"]:
         age = "-" if r["telemetry_age_s"] is None else "%.1fs" % r["telemetry_age_s"]
         parts.append("r%d %2.0fHz tel %s" % (r["id"], r["packet_hz"], age))

@@ -24,6 +24,12 @@ direction, time limit 1.5 * distance / k3 + 10 s. No obstacle within CLEAR_M of 
 footprint or the goal footprint (the disc around the centre holding every agent's footprint:
 the start's, and at least the level pack's).
 
+Every run is told its goal along a planned route by default (route "planned", host.route: a
+route for the load centre round the obstacles too wide to pass under the load, the goal each
+robot hears moved along it; nothing else changes). `--route straight` tells the robots the goal
+itself, the paper's potential fields alone, whose local minimum a wide obstacle with the goal
+behind it is.
+
 Success (judge()): the goal reached (load centre within 5 cm) within the time limit, the tilt
 never above 5 degrees once levelled (after it first got below 2 degrees, at the latest after
 15 s: metrics.CARRY_GRACE_S), no collision (footprint to footprint, agents and obstacles), no
@@ -50,6 +56,7 @@ import random
 import statistics
 import time
 
+from host.route import ROUTES, level_footprint_radius, straddle_gap
 from shared_algo.params import N_AGENTS, geometry, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
 from sim_harness import montecarlo, parallel, runner
@@ -114,13 +121,6 @@ def footprint_radius(geometry, ax, ay, cx, cy):
     """Radius [m] of the disc around (cx, cy) holding every agent's footprint."""
     r = geometry["agent_radius_m"]
     return max(math.hypot(ax[i] - cx, ay[i] - cy) for i in range(N_AGENTS)) + r
-
-
-def level_footprint_radius(geometry, spread_deg=45.0):
-    """Footprint radius [m] of the level pack with every spread at spread_deg (the widest
-    placement the courses draw)."""
-    R, b, r = geometry["circumradius_m"], geometry["reach_m"], geometry["agent_radius_m"]
-    return math.sqrt(R * R + b * b + 2 * R * b * math.cos(math.radians(spread_deg))) + r
 
 
 # ---- generator ---------------------------------------------------------------------------
@@ -275,13 +275,6 @@ def make_course(k, seed=1, preset="paper-sim"):
     if family == "behind":
         params["fits_under"] = params["width_m"] <= straddle_gap(g)
     return Course(k, family, sc, params)
-
-
-def straddle_gap(geometry):
-    """The widest gap [m] a node's two agents can open footprint to footprint (each on its
-    rod's reach, on opposite sides of the node): an obstacle wider than this cannot pass
-    under the load between the two agents of the node behind it, so the pack must go round."""
-    return 2.0 * (geometry["reach_m"] - geometry["agent_radius_m"])
 
 
 def generate(n=20, seed=1, preset="paper-sim"):
@@ -458,14 +451,18 @@ def group_figures(rows):
     }
 
 
-def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", progress=False, limit_s=None):
+def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", progress=False, limit_s=None,
+                  route="planned"):
     """Every controller on courses 0..n-1; returns the report dict (per-run rows included).
     Deterministic on any worker count (each run depends only on its course and controller).
-    limit_s caps every course's time limit (quick looks: what needs longer fails on time)."""
+    limit_s caps every course's time limit (quick looks: what needs longer fails on time).
+    route: "planned" (the robots head along host.route's route round obstacles too wide to
+    pass under the load) or "straight" (the goal itself: the paper's fields alone)."""
     workers = workers or os.cpu_count() or 1
     courses = generate(n, seed, preset)
-    if limit_s is not None:
-        for c in courses:
+    for c in courses:
+        c.scenario = dataclasses.replace(c.scenario, route=route)
+        if limit_s is not None:
             c.scenario = dataclasses.replace(c.scenario, duration_s=min(c.scenario.duration_s, limit_s))
     jobs = [(k, c, name) for name in controllers for k, c in enumerate(courses)]
     rows = {}
@@ -484,7 +481,7 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
                           "go_round": group_figures([r for r in behind if not r["params"]["fits_under"]])})
     best = max(controllers, key=lambda c: per[c]["success_rate"])
     return {
-        "courses": n, "seed": seed, "preset": preset, "controllers": list(controllers),
+        "courses": n, "seed": seed, "preset": preset, "controllers": list(controllers), "route": route,
         "families": {f: sum(1 for c in courses if c.family == f) for f in FAMILIES},
         "criteria": {"goal_tol_m": 0.05, "time_limit": "%.1f * distance / k3 + %.0f s" % (TIME_FACTOR, TIME_MARGIN_S),
                      "tilt_limit_deg": TILT_LIMIT_DEG, "stall": "best goal distance improves < 5 cm in 10 s"},
@@ -512,7 +509,8 @@ def table(rep):
                                                  "clr_agent", "clr_obst", "failures (stuck modes)")
     for name in rep["controllers"]:
         p = rep["per_controller"][name]
-        lines.append("%s: %d of %d courses (%.0f%%)" % (name, p["successes"], p["courses"], 100 * p["success_rate"]))
+        lines.append("%s, route %s: %d of %d courses (%.0f%%)" % (name, rep["route"], p["successes"], p["courses"],
+                                                               100 * p["success_rate"]))
         lines.append("  " + head)
         rows = []
         for f, g in p["families"].items():
@@ -557,6 +555,9 @@ def add_courses(p):
                    "(for pack sim --scenario DIR/course-NN-family.toml)")
     p.add_argument("--limit-s", type=float, help="cap every course's time limit [s] (a quick look; "
                    "runs that need longer fail on time)")
+    p.add_argument("--route", default="planned", choices=ROUTES,
+                   help="planned (default): the robots head along a route round the obstacles too wide to "
+                   "pass under the load; straight: at the goal itself (the paper's fields alone)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -573,7 +574,7 @@ def do_courses(args):
     if args.limit_s is not None and not args.limit_s > 0:
         raise PackError("--limit-s must be positive")
     rep = run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
-                        progress=not args.quiet, limit_s=args.limit_s)
+                        progress=not args.quiet, limit_s=args.limit_s, route=args.route)
     _write_json(args.json, rep)
     print(table(rep))
     wrote = [args.json]
@@ -582,6 +583,7 @@ def do_courses(args):
         d = pathlib.Path(args.export)
         d.mkdir(parents=True, exist_ok=True)
         for c in generate(args.courses, args.seed):
+            c.scenario.route = args.route
             (d / (c.name + ".toml")).write_text(to_toml(c))
         wrote.append(str(d))
     print("wrote %s" % ", ".join(wrote))
@@ -604,7 +606,7 @@ def to_toml(course):
            "centre = %s" % vec(sc.centre), "tilt_deg = %s" % num(sc.tilt_deg),
            "tilt_dir_deg = %s" % num(sc.tilt_dir_deg), "yaw_deg = %s" % num(sc.yaw_deg),
            "spread_deg = %s" % vec(sc.spread_deg), "heading_deg = %s" % vec(sc.heading_deg), "",
-           "[goal]", "xy = %s" % vec(sc.goal), "tol_m = %s" % num(sc.goal_tol_m), ""]
+           "[goal]", "xy = %s" % vec(sc.goal), "tol_m = %s" % num(sc.goal_tol_m), 'route = "%s"' % sc.route, ""]
     for d in sc.discs:
         out += ["[[obstacles]]", "disc = %s" % vec(d), ""]
     for p in sc.polygons:

@@ -51,7 +51,7 @@ from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, sense
 from sim_harness.metrics import Metrics
 from sim_harness.placement import start_configuration
-from sim_harness.runner import Trace, sync_state, world_state
+from sim_harness.runner import Trace, plan_route, sync_state, world_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "firmware"))
@@ -462,7 +462,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         tilt = pack.tilt_deg()
         metrics.observe(0.0, tilt, pack, 1.0)
         trace.add(0.0, tilt, pack)
-        step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps)
+        step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps,
+                     plan_route(sc, pack))
         if world == "motive":
             _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps)
         elif clock == "lockstep":
@@ -517,7 +518,7 @@ def _setpoint(mode, i, r, m, host_ctrl):
     return r.tx.velocity(i, vx, vy, 0.0, m.heading)
 
 
-def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps):
+def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps, route):
     g = sc.geometry
     wheels = omni.Omni()
     new_ax = [0.0] * N_AGENTS
@@ -526,6 +527,8 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
     for step in range(1, n_steps + 1):
         t = step * dt
         sync_state(state, pack, t)
+        if route is not None:
+            route.aim(state)
         ses.check_alive()  # a robot that has gone is an error now, not after reply_timeout_s
         for i, r in enumerate(robots):
             m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
@@ -635,7 +638,7 @@ def _await_telemetry(relay, sock, before, timeout_s, step):
         relay.on_datagram(data)
 
 
-def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps):
+def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps, route):
     g = sc.geometry
     new_ax = [0.0] * N_AGENTS
     new_ay = [0.0] * N_AGENTS
@@ -648,6 +651,8 @@ def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
     for step in range(1, n_steps + 1):
         t = step * dt
         sync_state(state, pack, t)
+        if route is not None:
+            route.aim(state)
         for i, r in enumerate(robots):
             m = sense(state, i, sc.sensor_range_m, g["agent_radius_m"], meas[i])
             ses.send_setpoint(i, _setpoint(mode, i, r, m, host_ctrl), time.monotonic())

@@ -60,7 +60,7 @@ def relay_config(sc, ports, mode="onboard", host="127.0.0.1", goal=None):
     return PackConfig(
         path="<%s via fake Motive>" % sc.name, preset=sc.preset, mode=mode, controller=sc.controller,
         rate_hz=1e9,  # every frame is sent on: the simulator sets the pace
-        sensor_range_m=sc.sensor_range_m, goal=goal if goal is not None else sc.goal, tilt_stop_deg=45.0,
+        sensor_range_m=sc.sensor_range_m, goal=goal if goal is not None else sc.goal, route=sc.route, tilt_stop_deg=45.0,
         source="natnet", robots=[Robot(i, "robot%d" % i, host, ports[i]) for i in range(6)],
         corner_bodies=["corner0", "corner1", "corner2"],
         obstacle_bodies=[("obstacle%d" % k, r) for k, (_, _, r) in enumerate(sc.discs)],

@@ -21,7 +21,8 @@ def _load_triangle(ax, nodes, **kw):
 
 
 def run_figure(run, path):
-    """Top view and tilt-versus-time of a recorded run, written to `path` (PNG)."""
+    """Top view (with the planned route, if any) and tilt-versus-time of a recorded run, written
+    to `path` (PNG)."""
     sc, tr, m = run.scenario, run.trace, run.metrics
     fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1.3, 1]})
     for x, y, r in sc.discs:
@@ -40,6 +41,10 @@ def run_figure(run, path):
     cx = [(n[0] + n[3] + n[6]) / 3 for n in tr.nodes]
     cy = [(n[1] + n[4] + n[7]) / 3 for n in tr.nodes]
     top.plot(cx, cy, color="black", lw=0.8, ls="--", label="load centre")
+    route = getattr(run, "route", None)
+    if route is not None and route.routed:
+        top.plot([p[0] for p in route.path], [p[1] for p in route.path], color="tab:green", lw=1, ls=":",
+                 label="route (round %d)" % route.routed)
     gx, gy = m.goal
     top.plot([gx], [gy], marker="*", ms=18, color="tab:green", ls="none", label="goal")
     top.set_aspect("equal")

@@ -35,11 +35,13 @@ class Trace:
 
 class Run:
     """One simulated run of a scenario: `start`, `metrics` (sim_harness.metrics.Metrics), `trace`
-    (a Trace, or None when not recorded) and the controllers used."""
+    (a Trace, or None when not recorded), the controllers used and the route (host.route.Route,
+    or None when the robots were told the goal itself)."""
 
-    def __init__(self, scenario, start, metrics, trace, controllers):
+    def __init__(self, scenario, start, metrics, trace, controllers, route=None):
         self.scenario, self.start, self.metrics, self.trace, self.controllers = (
             scenario, start, metrics, trace, controllers)
+        self.route = route
 
 
 def sync_state(state, pack, t):
@@ -62,6 +64,16 @@ def world_state(sc, pack, headings, state=None):
     if sc.goal is not None:
         state.goal_x, state.goal_y = sc.goal
     return state
+
+
+def plan_route(sc, pack):
+    """The scenario's route for the load centre from where the pack starts (host.route.Route),
+    or None when it tells the robots the goal itself (route "straight", or no goal)."""
+    if sc.route != "planned" or sc.goal is None:
+        return None
+    from host.route import Route
+    c = pack.centre()
+    return Route((c[0], c[1]), sc.goal, sc.discs, sc.polygons, sc.geometry)
 
 
 def add_noise(m, rng, height_sd, position_sd, rod_m, joint_z_m):
@@ -167,6 +179,7 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
         goal = sc.goal
     state = world_state(sc, pack, headings)
     state.goal_x, state.goal_y = goal
+    route = plan_route(sc, pack)
     radius = g["agent_radius_m"]
     rod_m = g["rod_m"]
     joint_z = g["joint_z_m"]
@@ -187,6 +200,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     for step in range(1, n_steps + 1):
         t = step * dt
         sync_state(state, pack, t)
+        if route is not None:
+            route.aim(state)
         if oracle is not None:
             full = oracle.step_full(pack, t)
         for i in range(N_AGENTS):
@@ -230,4 +245,4 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
         if stop is not None and stop(metrics):
             break
     metrics.finish(pack, controllers)
-    return Run(sc, start, metrics, trace, controllers)
+    return Run(sc, start, metrics, trace, controllers, route)

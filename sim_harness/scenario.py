@@ -37,6 +37,8 @@ class Scenario:
     # goal
     goal: tuple | None = None         # goal of the load centre [m]; None: stay where it starts
     goal_tol_m: float = 0.05
+    route: str = "straight"           # "planned": the robots head along a route round obstacles
+                                      # too wide to pass under the load (host.route)
     # world
     discs: list = dataclasses.field(default_factory=list)   # [(x, y, r)] [m]
     polygons: list = dataclasses.field(default_factory=list)  # [[(x, y), ...]] [m]
@@ -66,7 +68,7 @@ _SECTIONS = {
     "start": {"centre": "xy", "height_m": float, "yaw_deg": float, "tilt_deg": float,
               "tilt_dir_deg": float, "spread_deg": "spread", "random": bool,
               "spread_jitter_deg": float, "heading_deg": "six", "agents": "agents"},
-    "goal": {"xy": "xy", "tol_m": float},
+    "goal": {"xy": "xy", "tol_m": float, "route": str},
     "sim": {"duration_s": float, "rate_hz": float, "sensor_range_m": float,
             "noise_height_m": float, "noise_position_m": float, "loss": float},
     "controller": None,  # name plus any controller parameter
@@ -182,6 +184,9 @@ def _validate(sc, source):
     if sc.controller not in controller_names():
         raise ScenarioError("%s: controller.name: unknown controller %r (known: %s)"
                             % (source, sc.controller, ", ".join(controller_names())))
+    from host.route import ROUTES
+    if sc.route not in ROUTES:
+        raise ScenarioError("%s: goal.route: unknown route %r (known: %s)" % (source, sc.route, ", ".join(ROUTES)))
     bounds = [("start.tilt_deg", sc.tilt_deg, 0.0, 45.0), ("sim.duration_s", sc.duration_s, 1e-3, 3600.0),
               ("sim.rate_hz", sc.rate_hz, 1.0, 1000.0), ("sim.sensor_range_m", sc.sensor_range_m, 0.0, 10.0),
               ("sim.noise_height_m", sc.noise_height_m, 0.0, 0.1), ("sim.noise_position_m", sc.noise_position_m, 0.0, 0.1),

@@ -182,10 +182,11 @@ def test_small_benchmark_has_the_report_fields_on_any_worker_count(tmp_path, cap
                           "--limit-s", "12", "--quiet", "--export", str(tmp_path / "sc")])
     assert courses.do_courses(args) == 0
     text = capsys.readouterr().out
-    assert "toggle: " in text and "narrow" in text and "best: toggle" in text
+    assert "toggle, route planned: " in text and "narrow" in text and "best: toggle" in text
     rep = json.loads(out.read_text())
-    assert rep["per_controller"]["toggle"]["courses"] == 4
-    assert len(list((tmp_path / "sc").glob("course-*.toml"))) == 4
+    assert rep["per_controller"]["toggle"]["courses"] == 4 and rep["route"] == "planned"
+    exported = sorted((tmp_path / "sc").glob("course-*.toml"))
+    assert len(exported) == 4 and all(scenario.load(str(f)).route == "planned" for f in exported)
 
 
 def test_a_collapsed_run_ends_early_with_the_same_verdict():
