@@ -53,9 +53,10 @@ def test_balance_succeeds_with_20_percent_loss_both_ways():
     assert s["success"], s["failures"]
     # Real time: the link's drops are seeded, but which tick a robot acts on, and how long it
     # holds its wheels, follow the machine's scheduling, and the toggle rule's flips follow
-    # those. Measured over 60 runs, some with the cores busy: below 2 deg after 0.66-0.80 s in
-    # most, 1.5-3.5 s in about one in eight (a wrong flip or two on the way down); so the bar is
-    # that it levels well within the 8 s and stays level.
+    # those. Measured over 68 runs, most with one or two more busy processes: below 2 deg after
+    # 0.66-0.80 s in 62, 1.5-3.5 s in 5 (a wrong flip or two on the way down; one of them a CI
+    # run), not within the 8 s in one with both cores oversubscribed (two more simulator
+    # workers beside the six robots). So the bar: it levels well within the 8 s and stays level.
     assert s["clock"] == "realtime" and s["final_tilt_deg"] < 2.0 and s["settle_s"] < 6.0
     assert s["stays_below_s"] is not None and s["stays_below_s"] < 6.0
     for r in s["per_robot"]:
