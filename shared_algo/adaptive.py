@@ -69,11 +69,11 @@ DEFAULTS = {
                               # this clearance [m] (fading to none at min_clearance)
     "trim_null_band": 0.3,  # within this of its Fig. 10 line [m] (fully within the margin) an
                             # obstacle's push away from own node turns round the node instead
-    "trim_spread_band": 0.15,  # closer than this to its Fig. 10 line [m], a null-motion pull
-                               # round own node ...
+    "trim_spread_band": 0.15,  # a null-motion pull round own node, while carrying always,
+                               # at the goal only closer than this to its Fig. 10 line [m] ...
     "trim_spread_deg": 90.0,   # ... towards this spread off the node's radial line [deg] ...
-    "trim_spread_gain": 0.1,   # ... this fast per radian of spread error [m/s/rad] ...
-    "trim_spread_speed": 0.03,  # ... at most this fast [m/s]
+    "trim_spread_gain": 0.5,   # ... this fast per radian of spread error [m/s/rad] ...
+    "trim_spread_speed": 0.05,  # ... at most this fast [m/s]
 }
 
 
@@ -208,11 +208,16 @@ class TrimController(ToggleController):
         return vx, vy
 
     def _spread(self, m):
-        """A null motion [m/s] for an agent within trim_spread_band of its Fig. 10 line: round
-        own node's floor projection (tangentially, so the node's height does not change to
-        first order) towards the spread trim_spread_deg off the node's radial line on own side.
-        Nothing else brings back an agent an obstacle has pushed against its line, and there it
-        has no room left to step round the next one."""
+        """A null motion [m/s] round own node's floor projection (tangentially, so the node's
+        height does not change to first order) towards the spread trim_spread_deg off the
+        node's radial line on own side: while the pack carries the load to a goal, always; at
+        the goal, only within trim_spread_band of own Fig. 10 line. Nothing else brings back an
+        agent an obstacle has pushed round its node: pulled only once within 0.15 m of its line
+        (spread under about 45 degrees), agents in clutter were already wedged between a disc
+        and the line, then slid out along it and dragged their node down (courses, seeds 1-3:
+        11 of the 13 clutter failures); pulled all the way, clutter passes 38 of 45, not 32.
+        Balancing in place it is left near-line only: there it only took speed from the
+        balancing term (wide placements: median 0.42 -> 0.44 s)."""
         ux = m.node_dx - m.centre_dx  # centre -> node
         uy = m.node_dy - m.centre_dy
         rx = -m.node_dx  # node projection -> agent
@@ -221,8 +226,9 @@ class TrimController(ToggleController):
         if rd < 1e-9 or ux * ux + uy * uy < 1e-12:
             return 0.0, 0.0
         phi = math.atan2(ux * ry - uy * rx, ux * rx + uy * ry)  # own angle off the radial line
-        if rd * self.side * math.sin(phi) >= self.spread_band:
-            return 0.0, 0.0  # far enough from own line
+        gd2 = m.goal_dx * m.goal_dx + m.goal_dy * m.goal_dy
+        if gd2 <= self.goal_tol * self.goal_tol and rd * self.side * math.sin(phi) >= self.spread_band:
+            return 0.0, 0.0  # at the goal, far enough from own line
         e = self.side * self.spread_rad - phi
         if e > math.pi:
             e -= 2.0 * math.pi

@@ -117,7 +117,7 @@ def test_a_lost_packet_counts_the_held_motion_up_to_the_timeout():
 
 
 def test_goal_term_kept_and_not_counted_as_own_motion():
-    k = trim()
+    k = trim(trim_spread_speed=0.0)  # (without the pull round the node while carrying)
     v = k.step(meas(A0, P["node_z"], goal=FAR_GOAL))  # level: goal term only
     assert close(v[0], P["k3"]) and close(v[1], 0.0)
     assert k.vx == 0.0 and k.vy == 0.0  # the pack moves rigidly: no height evidence

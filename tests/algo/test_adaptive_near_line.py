@@ -74,3 +74,21 @@ def test_near_its_line_a_push_is_not_turned_into_its_own_obstacle():
     # 10 cm away the push is turned round the node as before
     far = meas(a, P["node_z"], goal=FAR_GOAL, obs=((ox * 0.16, oy * 0.16),))
     assert trim().step(far) == trim(trim_turn_clear=0.0).step(far)
+
+
+def test_while_carrying_the_pull_round_the_node_is_always_on():
+    # agent 0 at its nominal 60-degree spread, far from its line: carrying, it is pulled round
+    # its node towards 90 degrees (no radial share); at the goal, balancing, it is left alone
+    th = math.radians(-60.0)
+    a = (N[0] + 0.21 * math.cos(th), N[1] + 0.21 * math.sin(th))
+    out = (math.cos(th), math.sin(th))
+    m = meas(a, P["node_z"], goal=FAR_GOAL)
+    plain = trim(trim_spread_speed=0.0).step(m)
+    v = trim().step(m)
+    dx, dy = v[0] - plain[0], v[1] - plain[1]
+    assert abs(dx * out[0] + dy * out[1]) < 1e-12, (dx, dy)
+    tx, ty = out[1], -out[0]  # round the node, away from the line (towards 90 degrees)
+    want = min(DEFAULTS["trim_spread_speed"], DEFAULTS["trim_spread_gain"] * math.radians(30.0))
+    assert abs(dx * tx + dy * ty - want) < 1e-9, (dx, dy, want)
+    at_goal = meas(a, P["node_z"])
+    assert trim().step(at_goal) == trim(trim_spread_speed=0.0).step(at_goal) == (0.0, 0.0)
