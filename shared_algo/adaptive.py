@@ -210,12 +210,13 @@ class TrimController(ToggleController):
     def _spread(self, m):
         """A null motion [m/s] round own node's floor projection (tangentially, so the node's
         height does not change to first order) towards the spread trim_spread_deg off the
-        node's radial line on own side: while the pack carries the load to a goal, always; at
-        the goal, only within trim_spread_band of own Fig. 10 line. Nothing else brings back an
-        agent an obstacle has pushed round its node: pulled only once within 0.15 m of its line
-        (spread under about 45 degrees), agents in clutter were already wedged between a disc
-        and the line, then slid out along it and dragged their node down (courses, seeds 1-3:
-        11 of the 13 clutter failures); pulled all the way, clutter passes 38 of 45, not 32.
+        node's radial line on own side: within trim_spread_band of own Fig. 10 line always,
+        farther only while the pack carries the load to a goal (ramped down within goal_slow of
+        it with the goal term, none at the goal). Nothing else brings back an agent an
+        obstacle has pushed round its node: pulled only once within 0.15 m of its line (spread
+        under about 45 degrees), agents in clutter were already wedged between a disc and the
+        line, then slid out along it and dragged their node down (courses, seeds 1-3: 11 of
+        the 13 clutter failures); pulled all the way, clutter passes 38 of 45, not 32.
         Balancing in place it is left near-line only: there it only took speed from the
         balancing term (wide placements: median 0.42 -> 0.44 s)."""
         ux = m.node_dx - m.centre_dx  # centre -> node
@@ -226,9 +227,13 @@ class TrimController(ToggleController):
         if rd < 1e-9 or ux * ux + uy * uy < 1e-12:
             return 0.0, 0.0
         phi = math.atan2(ux * ry - uy * rx, ux * rx + uy * ry)  # own angle off the radial line
-        gd2 = m.goal_dx * m.goal_dx + m.goal_dy * m.goal_dy
-        if gd2 <= self.goal_tol * self.goal_tol and rd * self.side * math.sin(phi) >= self.spread_band:
-            return 0.0, 0.0  # at the goal, far enough from own line
+        w = 1.0
+        if rd * self.side * math.sin(phi) >= self.spread_band:  # far from own line: only while
+            gd = math.sqrt(m.goal_dx * m.goal_dx + m.goal_dy * m.goal_dy)  # carrying, and
+            if gd <= self.goal_tol:  # ramped down near the goal with the goal term
+                return 0.0, 0.0
+            if gd < self.goal_slow:
+                w = gd / self.goal_slow
         e = self.side * self.spread_rad - phi
         if e > math.pi:
             e -= 2.0 * math.pi
@@ -239,6 +244,7 @@ class TrimController(ToggleController):
             v = self.spread_speed
         elif v < -self.spread_speed:
             v = -self.spread_speed
+        v *= w
         return -v * ry / rd, v * rx / rd
 
     # Near own Fig. 10 line (within trim_null_band, all of it within the compression margin,
