@@ -26,7 +26,10 @@ import math
 import numpy as np
 from matplotlib.path import Path
 
-RESOLUTION_M = 0.05    # grid cell [m]
+RESOLUTION_M = 0.05    # grid cell [m], coarser when the area would need more than ...
+MAX_CELLS = 40000      # ... this many (a plan then takes at most about 0.15 s, even when it
+                       # has to search every cell to find there is no way: the relay plans
+                       # between frames, and a robot stops after 250 ms without a packet)
 BORDER_M = 2.0         # the grid reaches this far beyond the start and goal [m]
 LOOKAHEAD_M = 0.6      # the robots are told a goal this far along the route [m]
 MARGIN_M = 0.15        # soft clearance beyond the pack's footprint [m]
@@ -131,6 +134,7 @@ class Route:
     path       [(x, y)] from start to goal; [start, goal] when nothing is in the way
     routed     how many obstacles the route goes round
     length_m   the path's length [m]
+    resolution_m  the grid's cell [m] (RESOLUTION_M, coarser over a large area)
 
     carrot(cx, cy) -> the goal to tell the robots while the load centre is at (cx, cy).
     Raises RouteError when the obstacles close every way from start to goal."""
@@ -141,6 +145,7 @@ class Route:
         start = (float(start[0]), float(start[1]))
         rd, rp = must_go_round(start, goal, discs, polys, geometry)
         self.routed = len(rd) + len(rp)
+        self.resolution_m = None  # the grid's cell [m], when planned
         self.path = [start, self.goal] if not self.routed else self._plan(start, rd, rp, geometry)
         self.s = [0.0]
         for (x0, y0), (x1, y1) in zip(self.path, self.path[1:]):
@@ -149,11 +154,13 @@ class Route:
         self.k = 0  # index of the path point nearest the load centre so far (never goes back)
 
     def _plan(self, start, discs, polys, geometry):
-        res = RESOLUTION_M
         x0 = min(start[0], self.goal[0]) - BORDER_M
         y0 = min(start[1], self.goal[1]) - BORDER_M
-        nx = int(math.ceil((max(start[0], self.goal[0]) + BORDER_M - x0) / res)) + 1
-        ny = int(math.ceil((max(start[1], self.goal[1]) + BORDER_M - y0) / res)) + 1
+        w = max(start[0], self.goal[0]) + BORDER_M - x0
+        h = max(start[1], self.goal[1]) + BORDER_M - y0
+        res = self.resolution_m = max(RESOLUTION_M, math.sqrt(w * h / MAX_CELLS))
+        nx = int(math.ceil(w / res)) + 1
+        ny = int(math.ceil(h / res)) + 1
         X, Y = np.meshgrid(x0 + res * np.arange(nx), y0 + res * np.arange(ny), indexing="ij")
         fp = level_footprint_radius(geometry)
         clr = clearance(X, Y, discs, polys)

@@ -201,3 +201,16 @@ def test_robots_on_micropython_reach_a_goal_behind_a_wide_disc_along_the_route(w
     # (rest band, a return kept or not) comes out the other way a tick apart (here after 25 s),
     # and the runs part by millimetres from there
     assert hil.max_deviation_m(trace, ref.trace) < 0.01
+
+
+def test_a_large_room_is_planned_on_a_coarser_grid_of_bounded_size():
+    # the relay plans between mocap frames: the grid never exceeds MAX_CELLS, so even a search
+    # that must visit every cell (no way) stays short
+    from host.route import BORDER_M, MAX_CELLS, RESOLUTION_M
+    near = Route((0.0, 0.0), (3.0, 0.0), [], [WALL], G)
+    assert near.resolution_m == RESOLUTION_M
+    r = Route((0.0, 0.0), (15.0, 15.0), [(7.5, 7.5, 0.4)], [], G)
+    assert r.routed == 1 and r.resolution_m > RESOLUTION_M and r.path[-1] == (15.0, 15.0)
+    side = 15.0 + 2 * BORDER_M
+    assert (side / r.resolution_m + 1) ** 2 <= MAX_CELLS * 1.02
+    assert min(math.hypot(x - 7.5, y - 7.5) for x, y in r.path) > 0.4 + 0.5 * level_footprint_radius(G)
