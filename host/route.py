@@ -3,10 +3,11 @@ along it each robot is told to head for.
 
 The paper's potential fields (Eq. 6) take the pack straight at the goal; an obstacle on that
 line which is too wide to pass under the load, between the two agents of a node, is a local
-minimum they cannot leave (the paper sets such cases aside, Sec. IV.C: "solutions are
+minimum they cannot leave (the paper sets such cases aside, Sec. IV.A: "solutions are
 available"). This is one: the host, which knows the obstacles (the simulator's world, the
 relay's tracked bodies), plans a route for the load centre once, on a grid, round every
-obstacle wider across the way than the straddle gap, and each tick moves the goal the robots
+obstacle wider across the way than the straddle gap (and those in the way nearly as wide),
+and each tick moves the goal the robots
 are told of to a point `lookahead_m` further along it (pure pursuit). Nothing else changes:
 every robot still hears only its own measurement, whose goal term is the same for all of them
 (goal minus load centre), so the pack stays communication-free. Obstacles that fit under the
@@ -34,6 +35,7 @@ BORDER_M = 2.0         # the grid reaches this far beyond the start and goal [m]
 LOOKAHEAD_M = 0.6      # the robots are told a goal this far along the route [m]
 MARGIN_M = 0.15        # soft clearance beyond the pack's footprint [m]
 WEIGHT = 20.0          # cost of a cell at an obstacle's edge, in cells of free floor
+SNUG_M = 0.05          # an obstacle in the way this close to the straddle gap: routed round too
 SEARCH_AHEAD = 40      # path points searched past the last nearest one (2 m on a 5 cm grid)
 ROUTES = ("straight", "planned")
 
@@ -63,13 +65,26 @@ def width_across(points, ux, uy):
 
 
 def must_go_round(start, goal, discs, polys, geometry):
-    """The obstacles wider across the way start -> goal than the straddle gap: (discs, polys)."""
+    """The obstacles to route round, (discs, polys): those wider across the way start -> goal
+    than the straddle gap, and those in the way (within half the footprint of the straight
+    line) wider than the gap less SNUG_M: the pack could pass over them only with a node's two
+    agents at full stretch, and then the load tilts (courses, seeds 1-6: the 3 of 30 `under`
+    courses that failed were 0.26-0.29 m across; routed round, all pass)."""
     gap = straddle_gap(geometry)
     dx, dy = goal[0] - start[0], goal[1] - start[1]
     d = math.hypot(dx, dy)
     ux, uy = (dx / d, dy / d) if d > 0 else (1.0, 0.0)
-    return ([c for c in discs if 2.0 * c[2] > gap],
-            [p for p in polys if width_across(p, ux, uy) > gap])
+    n = max(2, int(d / RESOLUTION_M) + 1)
+    line = (np.linspace(start[0], goal[0], n), np.linspace(start[1], goal[1], n))
+    near = 0.5 * level_footprint_radius(geometry)
+
+    def round_it(width, disc=(), poly=()):
+        if width > gap:
+            return True
+        return width > gap - SNUG_M and clearance(*line, list(disc), list(poly)).min() < near
+
+    return ([c for c in discs if round_it(2.0 * c[2], disc=[c])],
+            [p for p in polys if round_it(width_across(p, ux, uy), poly=[p])])
 
 
 def clearance(X, Y, discs, polys):

@@ -20,10 +20,14 @@ WALL = [(1.45, -0.4), (1.55, -0.4), (1.55, 0.4), (1.45, 0.4)]  # 0.8 m across th
 def test_what_must_be_gone_round_is_what_is_wider_across_the_way_than_the_straddle_gap():
     gap = straddle_gap(G)
     assert gap == pytest.approx(0.30)
-    discs = [(1.0, 0.0, 0.14), (1.0, 0.5, 0.16)]
+    wide_beside = (1.0, 0.9, 0.16)  # 0.32 m across, anywhere: round it
+    snug_in_the_way = (2.0, 0.1, 0.14)  # 0.28 m, 0.1 m off the line: only at full stretch
+    snug_beside = (1.0, -0.6, 0.14)  # 0.28 m beside the way: the fields pass it
+    small_in_the_way = (1.5, 0.0, 0.12)  # 0.24 m: passes under the load
     along = [(0.5, -0.05), (1.5, -0.05), (1.5, 0.05), (0.5, 0.05)]  # 1 m long, 0.1 m across
+    discs = [wide_beside, snug_in_the_way, snug_beside, small_in_the_way]
     d, p = must_go_round((0, 0), (3, 0), discs, [along, WALL], G)
-    assert d == [discs[1]] and p == [WALL]
+    assert d == [wide_beside, snug_in_the_way] and p == [WALL]
     # the same wall along the way to a goal straight up: now the long one is across it
     d, p = must_go_round((0, 0), (0, 3), [], [along, WALL], G)
     assert p == [along]
