@@ -7,6 +7,7 @@ import pathlib
 import sys
 
 from host import fleet
+from host.route import ROUTES
 from sim_harness import courses, figures
 from sim_harness.compare_cli import add_compare, do_compare
 
@@ -68,7 +69,7 @@ def add_sim(p):
     p.add_argument("--controller", help="controller name (default: the scenario's)")
     p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
-    p.add_argument("--route", choices=("straight", "planned"),
+    p.add_argument("--route", choices=ROUTES,
                    help="override the scenario's goal.route: planned heads along a route round the "
                    "obstacles too wide to pass under the load")
     p.add_argument("--out", default="out", help="folder for the trajectory, figure and summary")
