@@ -41,7 +41,7 @@ def run_figure(run, path):
     cx = [(n[0] + n[3] + n[6]) / 3 for n in tr.nodes]
     cy = [(n[1] + n[4] + n[7]) / 3 for n in tr.nodes]
     top.plot(cx, cy, color="black", lw=0.8, ls="--", label="load centre")
-    route = getattr(run, "route", None)
+    route = run.route
     if route is not None and route.routed:
         top.plot([p[0] for p in route.path], [p[1] for p in route.path], color="tab:green", lw=1, ls=":",
                  label="route (round %d)" % route.routed)

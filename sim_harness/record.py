@@ -41,7 +41,7 @@ def summary_text(run):
         "  compression violations %d; worst constraint residual %.1e m; node jumps %d; blocked ticks %d" % (
             s["compression_violations"], s["max_residual_m"], s["node_jumps"], s["blocked_ticks"]),
     ]
-    route = getattr(run, "route", None)
+    route = run.route
     if route is not None:
         lines.append("  route: planned, %.2f m round %d obstacle(s) too wide to pass under the load"
                      % (route.length_m, route.routed))
