@@ -31,7 +31,7 @@ RESOLUTION_M = 0.05    # grid cell [m], coarser when the area would need more th
 MAX_CELLS = 40000      # ... this many (a plan then takes at most about 0.15 s, even when it
                        # has to search every cell to find there is no way: the relay plans
                        # between frames, and a robot stops after 250 ms without a packet)
-BORDER_M = 2.0         # the grid reaches this far beyond the start and goal [m]
+BORDER_M = 2.0         # the grid reaches this far beyond the start, goal and routed obstacles [m]
 LOOKAHEAD_M = 0.6      # the robots are told a goal this far along the route [m]
 MARGIN_M = 0.15        # soft clearance beyond the pack's footprint [m]
 WEIGHT = 20.0          # cost of a cell at an obstacle's edge, in cells of free floor
@@ -85,6 +85,26 @@ def must_go_round(start, goal, discs, polys, geometry):
 
     return ([c for c in discs if round_it(2.0 * c[2], disc=[c])],
             [p for p in polys if round_it(width_across(p, ux, uy), poly=[p])])
+
+
+def crossed_across(path, polys, geometry):
+    """The polygons the path comes within half the footprint of where they are wider across
+    its direction there than the straddle gap (a wall the straight line runs along, but a
+    planned detour crosses)."""
+    gap = straddle_gap(geometry)
+    near = 0.5 * level_footprint_radius(geometry)
+    out = []
+    for (x0, y0), (x1, y1) in zip(path, path[1:]):
+        d = math.hypot(x1 - x0, y1 - y0)
+        if d <= 0.0:
+            continue
+        n = max(2, int(d / RESOLUTION_M) + 1)
+        seg = (np.linspace(x0, x1, n), np.linspace(y0, y1, n))
+        for p in polys:
+            if p not in out and width_across(p, (x1 - x0) / d, (y1 - y0) / d) > gap \
+                    and clearance(*seg, [], [p]).min() < near:
+                out.append(p)
+    return out
 
 
 def clearance(X, Y, discs, polys):
@@ -159,9 +179,15 @@ class Route:
         self.lookahead_m = lookahead_m
         start = (float(start[0]), float(start[1]))
         rd, rp = must_go_round(start, goal, discs, polys, geometry)
-        self.routed = len(rd) + len(rp)
         self.resolution_m = None  # the grid's cell [m], when planned
-        self.path = [start, self.goal] if not self.routed else self._plan(start, rd, rp, geometry)
+        self.path = [start, self.goal]
+        while rd or rp:  # plan; a detour that crosses another wall goes round that one too
+            self.path = self._plan(start, rd, rp, geometry)
+            more = crossed_across(self.path, [p for p in polys if p not in rp], geometry)
+            if not more:
+                break
+            rp = rp + more
+        self.routed = len(rd) + len(rp)
         self.s = [0.0]
         for (x0, y0), (x1, y1) in zip(self.path, self.path[1:]):
             self.s.append(self.s[-1] + math.hypot(x1 - x0, y1 - y0))
@@ -169,10 +195,15 @@ class Route:
         self.k = 0  # index of the path point nearest the load centre so far (never goes back)
 
     def _plan(self, start, discs, polys, geometry):
-        x0 = min(start[0], self.goal[0]) - BORDER_M
-        y0 = min(start[1], self.goal[1]) - BORDER_M
-        w = max(start[0], self.goal[0]) + BORDER_M - x0
-        h = max(start[1], self.goal[1]) + BORDER_M - y0
+        # the grid: start, goal and every obstacle routed round, and BORDER_M beyond them
+        xs = [start[0], self.goal[0]] + [c[0] + e for c in discs for e in (-c[2], c[2])] \
+            + [q[0] for p in polys for q in p]
+        ys = [start[1], self.goal[1]] + [c[1] + e for c in discs for e in (-c[2], c[2])] \
+            + [q[1] for p in polys for q in p]
+        x0 = min(xs) - BORDER_M
+        y0 = min(ys) - BORDER_M
+        w = max(xs) + BORDER_M - x0
+        h = max(ys) + BORDER_M - y0
         res = self.resolution_m = max(RESOLUTION_M, math.sqrt(w * h / MAX_CELLS))
         nx = int(math.ceil(w / res)) + 1
         ny = int(math.ceil(h / res)) + 1
@@ -195,7 +226,7 @@ class Route:
         cells = astar(cost.tolist(), s, g)
         if cells is None:
             raise RouteError("route: no way from (%.2f, %.2f) to the goal (%.2f, %.2f) round the %d "
-                             "obstacle(s) the pack cannot straddle" % (start + self.goal + (self.routed,)))
+                             "obstacle(s) the pack cannot straddle" % (start + self.goal + (len(discs) + len(polys),)))
         return [start] + [(x0 + res * i, y0 + res * j) for i, j in cells[1:-1]] + [self.goal]
 
     def carrot(self, cx, cy):

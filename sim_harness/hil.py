@@ -462,14 +462,15 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         tilt = pack.tilt_deg()
         metrics.observe(0.0, tilt, pack, 1.0)
         trace.add(0.0, tilt, pack)
-        step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt, n_steps,
-                     plan_route(sc, pack))
-        if world == "motive":
+        if world == "motive":  # the relay plans its own route from the tracked bodies
             _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps)
-        elif clock == "lockstep":
-            _run_lockstep(*step_args)
         else:
-            timing = _run_realtime(*step_args)
+            step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt,
+                         n_steps, plan_route(sc, pack))
+            if clock == "lockstep":
+                _run_lockstep(*step_args)
+            else:
+                timing = _run_realtime(*step_args)
         ses.check_alive()
         interp = interpreter()
     except HilError as e:

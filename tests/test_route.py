@@ -89,6 +89,33 @@ def test_no_way_round_and_a_goal_on_a_wide_obstacle_are_clear_errors():
     assert r.routed == 1 and r.path[-1] == (3.0, 0.0)
 
 
+def test_a_detour_that_would_cross_a_thin_wall_goes_round_it_too():
+    # the goal in a closed box of 0.1 m walls: the straight line meets only the near wall
+    # across (1.4 m); the top and bottom ones lie along it, but a way round the near wall
+    # crosses them, so they are gone round as well, and then there is no way in
+    box = [[(2.5, -0.7), (3.5, -0.7), (3.5, -0.6), (2.5, -0.6)], [(2.5, 0.6), (3.5, 0.6), (3.5, 0.7), (2.5, 0.7)],
+           [(2.4, -0.7), (2.5, -0.7), (2.5, 0.7), (2.4, 0.7)], [(3.5, -0.7), (3.6, -0.7), (3.6, 0.7), (3.5, 0.7)]]
+    d, p = must_go_round((0, 0), (3, 0), [], box, G)
+    assert p == [box[2], box[3]]
+    with pytest.raises(RouteError, match=r"no way from \(0.00, 0.00\) to the goal \(3.00, 0.00\) round the 4"):
+        Route((0.0, 0.0), (3.0, 0.0), [], box, G)
+    # open the box's far side: the route goes round and in from there, clear of every wall
+    r = Route((0.0, 0.0), (3.0, 0.0), [], box[:3], G)
+    assert r.routed == 3 and r.path[-1] == (3.0, 0.0)
+    fp = level_footprint_radius(G)
+    assert min(obstacle_clearance(x, y, [], box[:3]) for x, y in r.path) >= 0.5 * fp - 1e-9
+    assert max(x for x, y in r.path) > 3.6  # in from the open side
+
+
+def test_the_way_round_may_lie_far_beyond_the_start_and_goal():
+    # a wall 100 m long with its one gap 10 m off the line: the grid covers the wall
+    wall = [[(5.0, -50.0), (5.2, -50.0), (5.2, 9.25), (5.0, 9.25)], [(5.0, 10.75), (5.2, 10.75), (5.2, 50.0), (5.0, 50.0)]]
+    r = Route((0.0, 0.0), (20.0, 0.0), [], wall, G)
+    assert r.routed == 2 and 30.0 < r.length_m < 33.0
+    at_wall = [y for x, y in r.path if 4.9 < x < 5.3]  # (a 0.25 m grid over this area)
+    assert at_wall and all(9.25 < y < 10.75 for y in at_wall)  # through the gap
+
+
 def test_scenario_route_field(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('[goal]\nxy = [2.0, 0.0]\nroute = "planned"\n')
