@@ -20,7 +20,7 @@ import time
 from shared_algo import wire
 from shared_algo.controller import CONTROLLER_IDS, make_controller, params_for
 from shared_algo.omni import Omni
-from shared_algo.params import params_text
+from shared_algo.params import check_param, params_text
 from shared_algo.sensing import Measurement
 
 try:
@@ -36,8 +36,6 @@ _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot st
 _POLL_MS = const(50)  # longest wait per iteration in real time (the watchdog is fed as often)
 _WDT_MS = const(2000)  # hardware watchdog timeout once armed
 # Controller ids on the wire (set_controller): shared_algo.controller.CONTROLLER_IDS
-# set_gains: the least each gain may be (v_max, node_z must be > 0, the others >= 0)
-_GAIN_MIN = {"k1": 0.0, "k2": 0.0, "k3": 0.0, "v_max": 1e-6, "node_z": 1e-6, "z_tol": 0.0}
 
 _ticks_us = time.ticks_us
 _ticks_diff = time.ticks_diff
@@ -100,7 +98,7 @@ class Robot:
         for e in self.errors:
             print(e)
         c = self.cfg
-        where = "udp %s:%s" % (c.get("bind") or "*", c.get("port"))
+        where = "udp %s:%s" % (c.get("bind") or "*", c.get("port")) if c.get("port") else "no udp port"
         if self.state == FAULT:
             self.say("fault: bad config, motors off, refusing to move (%s%s)" % (
                 where, "" if self.rx else "; cannot answer: no valid id/key"))
@@ -209,8 +207,10 @@ class Robot:
 
     def _tune(self, op, arg):
         if op == wire.SET_GAINS:
-            for g in arg:
-                if arg[g] < _GAIN_MIN[g]:
+            for g in arg:  # each as a config's params would be checked (v_max > 0, k1 >= 0 ...)
+                try:
+                    check_param(g, arg[g])
+                except ValueError:
                     return INVALID
             for g in arg:
                 self.params[g] = arg[g]
@@ -296,22 +296,29 @@ class Robot:
 
     def _run_lockstep(self):
         # One datagram per iteration; the simulator waits for the telemetry of each setpoint.
-        # The timeout here is a real-time guard: no datagram for timeout_ms -> motors stop (the
-        # simulator has paused or gone; the next setpoint is acted on as usual).
+        # The timeout here is a real-time guard: no valid setpoint for timeout_ms -> motors stop
+        # (the simulator has paused or gone; the next setpoint is acted on as usual). Other
+        # datagrams (junk, pings, a measurement an offboard robot ignores) do not hold it off.
+        # hal.ticks_ms() is the simulator's clock here; the guard runs on the real one.
         hal = self.hal
+        last = time.ticks_ms()  # real time of the newest setpoint acted on
         while True:
-            pkt = hal.recv(self.timeout)
-            if pkt is None:
-                if self.moving:
-                    self.halt()
-                hal.feed()
-                continue
-            t0 = _ticks_us()
-            kind = self.handle(pkt[0], pkt[1])
-            if kind == wire.MEASUREMENT or kind == wire.VELOCITY:
-                if self.fresh:
-                    self.act(kind)
-                    self.fresh = 0
-                self.loop_us = _ticks_diff(_ticks_us(), t0)
-                self.telemetry()  # every setpoint is answered: the simulator waits for it
+            wait = self.timeout
+            if self.moving:
+                wait = _ticks_diff(_ticks_add(last, self.timeout), time.ticks_ms())
+                if wait < 0:
+                    wait = 0
+            pkt = hal.recv(wait)
+            if pkt is not None:
+                t0 = _ticks_us()
+                kind = self.handle(pkt[0], pkt[1])
+                if kind == wire.MEASUREMENT or kind == wire.VELOCITY:
+                    if self.fresh:
+                        last = time.ticks_ms()
+                        self.act(kind)
+                        self.fresh = 0
+                    self.loop_us = _ticks_diff(_ticks_us(), t0)
+                    self.telemetry()  # every setpoint is answered: the simulator waits for it
+            if self.moving and _ticks_diff(time.ticks_ms(), last) >= self.timeout:
+                self.halt()
             hal.feed()

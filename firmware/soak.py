@@ -22,6 +22,7 @@ fall between consecutive samples is the allocation per loop.
 FirmwareProcess is also what tests/test_firmware.py drives the firmware with.
 """
 import argparse
+import math
 import os
 import pathlib
 import shutil
@@ -37,6 +38,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from shared_algo import wire  # noqa: E402
+from shared_algo.params import MAX_OBS  # noqa: E402
 from shared_algo.sensing import Measurement  # noqa: E402
 
 KEY = bytes(range(1, 33))  # the test key of docs/WIRE.md
@@ -216,6 +218,9 @@ class FirmwareProcess:
         return self.expect(wire.TELEMETRY, timeout_s)
 
 
+_OBS = ((0.25, 0.05), (0.1, -0.3), (-0.2, -0.2))
+
+
 def example_measurement(node_z=0.40, t=0.0, n_obs=3):
     """A measurement below the lab preset's desired height (0.44 m), goal far, obstacles."""
     m = Measurement()
@@ -225,10 +230,10 @@ def example_measurement(node_z=0.40, t=0.0, n_obs=3):
     m.node_z = node_z
     m.centre_dx, m.centre_dy = -0.35, 0.06
     m.goal_dx, m.goal_dy = 1.2, 0.4
-    obs = ((0.25, 0.05), (0.1, -0.3), (-0.2, -0.2))
     m.n_obs = n_obs
-    for k in range(n_obs):
-        m.obs_dx[k], m.obs_dy[k] = obs[k]
+    for k in range(n_obs):  # the first three as always; more round the robot, farther out
+        m.obs_dx[k], m.obs_dy[k] = _OBS[k] if k < len(_OBS) else (
+            0.45 * math.cos(0.8 * k), 0.45 * math.sin(0.8 * k))
     return m
 
 
@@ -337,16 +342,20 @@ def report(r):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--iterations", type=int, default=100000)
     ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
-    ap.add_argument("--obs", type=int, default=3, help="obstacle returns per measurement")
+    ap.add_argument("--obs", type=int, default=3,
+                    help="obstacle returns per measurement, 0..%d (default 3)" % MAX_OBS)
     ap.add_argument("--controller", default="toggle", help="the robot's controller (default toggle)")
     ap.add_argument("--mpy", action="store_true",
                     help="run the firmware compiled by mpy-cross, as `pack deploy --mpy` leaves it")
     args = ap.parse_args(argv)
     if args.iterations < 10:
         ap.error("--iterations must be at least 10")
+    if not 0 <= args.obs <= MAX_OBS:
+        ap.error("--obs must be in 0..%d (a measurement holds at most %d returns), got %d"
+                 % (MAX_OBS, MAX_OBS, args.obs))
     try:
         r = soak(args.iterations, args.heap, args.obs, progress=max(args.iterations // 10, 1),
                  controller=args.controller, mpy=args.mpy)

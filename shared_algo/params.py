@@ -81,6 +81,26 @@ CONTROLLER_DEFAULTS = {
 }
 
 
+# Every controller parameter is a finite number >= 0; these must be above 0 (a zero divides by
+# zero or never lets a robot move) and trim_forget at most 1 (beyond, its sums grow without end).
+POSITIVE = ("v_max", "node_z", "min_clearance", "trim_tau", "trim_gmin", "trim_forget")
+
+
+def check_param(k, x):
+    """x as a float if parameter k may take it, else ValueError naming k and what is wrong."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError("%s: must be a finite number, got %r" % (k, x))
+    if k in POSITIVE:
+        if x <= 0.0:
+            raise ValueError("%s: must be > 0, got %g" % (k, x))
+    elif x < 0.0:
+        raise ValueError("%s: must be >= 0, got %g" % (k, x))
+    if k == "trim_forget" and x > 1.0:
+        raise ValueError("%s: must be at most 1, got %g" % (k, x))
+    return x
+
+
 def params_text(overrides):
     """A robot's config params as its banner shows them: " k1=0.3 trim_tau=0.08"."""
     return "".join(" %s=%g" % (k, overrides[k]) for k in sorted(overrides))
@@ -89,7 +109,8 @@ def params_text(overrides):
 def controller_params(preset=None, extra=None, **overrides):
     """Controller parameters for a preset (node height, footprint) with overrides applied.
     extra: a controller's own parameters and their defaults (controller.parameter_defaults()),
-    added to CONTROLLER_DEFAULTS. Unknown names raise ValueError naming the field."""
+    added to CONTROLLER_DEFAULTS. Unknown names and values check_param refuses raise ValueError
+    naming the field."""
     p = dict(CONTROLLER_DEFAULTS)
     if extra:
         for k in extra:
@@ -103,5 +124,5 @@ def controller_params(preset=None, extra=None, **overrides):
     for k in overrides:
         if k not in p:
             raise ValueError("unknown controller parameter %r (known: %s)" % (k, " ".join(sorted(p))))
-        p[k] = float(overrides[k])
+        p[k] = check_param(k, overrides[k])
     return p

@@ -148,6 +148,31 @@ def test_no_packet_for_longer_than_timeout_stops_the_wheels():
         assert wait_telemetry(fw, lambda t: any(t["wheels"])) is not None
 
 
+@pytest.mark.parametrize("noise", ["junk", "pings", "measurements"])
+def test_in_lockstep_datagrams_that_are_no_setpoint_do_not_hold_off_the_timeout(noise):
+    # an offboard robot obeys only velocities: junk, pings and measurements are heard, but
+    # after timeout_ms without a velocity its wheels stop all the same
+    cfg = dict(LOCKSTEP, mode="offboard", timeout_ms=150)
+    with Firmware(cfg) as fw:
+        running(fw)
+        assert any(fw.velocity(0.05, 0.0, 0.0, 0.0)["wheels"])
+        t_end = time.monotonic() + 0.5
+        for k in range(40):  # every 20 ms for 0.5 s: never 150 ms of silence
+            if time.monotonic() > t_end:
+                break
+            if noise == "junk":
+                fw.send(bytes(40))
+            elif noise == "pings":
+                fw.send(fw.tx.command(fw.rid, 1000 + k, wire.PING))
+            else:
+                fw.send(fw.tx.measurement(fw.rid, example_measurement(t=0.02 * k)))
+            time.sleep(0.02)
+        fw.drain()
+        tel = fw.measurement(example_measurement(t=1.0))  # answered, not obeyed: shows the wheels
+        assert not any(tel["wheels"]), fw.console()
+        assert any(fw.velocity(0.05, 0.0, 0.0, 0.0)["wheels"])  # the next setpoint moves it
+
+
 def test_estop_latches_until_clear_estop():
     with Firmware(LOCKSTEP) as fw:
         running(fw)
@@ -211,6 +236,8 @@ def test_forged_packets_get_no_answer_in_lockstep():
     ("params", [1], "params: must be an object of numbers"),
     ("params", {"k1": "x"}, "params: k1: must be a number, got 'x'"),
     ("params", {"trim_tau": 0.1}, "params: toggle: unknown controller parameter 'trim_tau' (known: "),
+    ("params", {"k1": -0.3}, "params: toggle: k1: must be >= 0, got -0.3"),  # set_gains refuses it too
+    ("params", {"v_max": 0}, "params: toggle: v_max: must be > 0, got 0"),
 ])
 def test_bad_config_refuses_to_move_and_names_the_field(field, value, message):
     cfg = dict(LOCKSTEP)
@@ -223,6 +250,16 @@ def test_bad_config_refuses_to_move_and_names_the_field(field, value, message):
         assert fw.command(wire.START) == "refused"
         tel = fw.measurement(example_measurement())
         assert tel["state"] == wire.STATE_NAMES.index("fault") and not any(tel["wheels"])
+
+
+def test_a_gain_too_large_for_a_float_is_refused():
+    import json
+    port = soak.free_port()
+    raw = json.dumps(dict(LOCKSTEP, port=port, params={"k1": "BIG"})).replace('"BIG"', "1e400")
+    with Firmware(dict(LOCKSTEP, port=port), raw_config=raw) as fw:  # MicroPython: 1e400 is inf
+        out = fw.wait_console("refusing to move", 5.0)
+        assert fw.config_path + ": params: toggle: k1: must be a finite number, got inf" in out, out
+        assert fw.command(wire.START) == "refused"
 
 
 def test_bad_json_and_missing_id_are_reported():

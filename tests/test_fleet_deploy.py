@@ -175,6 +175,26 @@ def test_the_self_test_makes_the_robots_controller(lab, tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+def test_a_config_whose_params_the_robot_refuses_fails_the_self_test_as_a_config_error(lab, tmp_path):
+    # a config edited by hand after provision (which would have refused it): the self-test
+    # checks the params as the app will, and names the field, not "raised ValueError"
+    env, port = lab
+    home_copy = tmp_path / "home"
+    shutil.copytree(env["PACK_HOME"], home_copy)
+    cfg = home_copy / "robots" / "pack-1" / "config.json"
+    c = json.loads(cfg.read_text())
+    c["params"] = {"trim_tau": 0.0}
+    cfg.write_text(json.dumps(c))
+    with UnixBoard(board_from(tmp_path), heap="100K") as b:
+        r = pack(["deploy", "--port", b.url, "--robot-id", "1", "--resume", "--mpy"],
+                 dict(env, PACK_HOME=str(home_copy)))
+    assert r.returncode == 1
+    assert "config BAD (id 1, udp port %d, onboard trim/lab trim_tau=0," % port in r.stdout, r.stdout
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "self-test failed: config.json: params: trim: trim_tau: must be > 0, got 0" in err, err
+
+
 def test_a_changed_config_is_the_only_file_copied_and_a_running_app_is_interrupted(
         lab, deployed, tmp_path):
     board = board_from(tmp_path, deployed)

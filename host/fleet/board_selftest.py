@@ -24,7 +24,7 @@ def _selftest():
         import fwconfig
         cfg, errors = fwconfig.load(hal.config_path(), hal)
         r["errors"] = errors
-        for k in ("id", "port", "mode", "controller", "preset", "wifi_ssid"):
+        for k in ("id", "port", "mode", "controller", "preset", "wifi_ssid", "params"):
             r[k] = cfg.get(k)
         pins = cfg.get("motor_pins") or []
         key = cfg.get("key")
@@ -53,8 +53,14 @@ def _selftest():
         r["wire"] = wire.VERSION
         if robot is not None:  # the controller the app will make, with the config's params
             from shared_algo.controller import make_controller, params_for
-            make_controller(robot[0], robot[1], params_for(robot[0], robot[2], robot[3]))
-            r["controller_made"] = robot[0]
+            try:
+                p = params_for(robot[0], robot[2], robot[3])
+            except ValueError as e:  # a name it does not take, a value out of range: as app.py
+                r["errors"].append("%s: params: %s: %s" % (hal.config_path(), robot[0], e))
+                p = None
+            if p is not None:
+                make_controller(robot[0], robot[1], p)
+                r["controller_made"] = robot[0]
         import os
         r["nomain"] = "nomain" in os.listdir()
     except Exception as e:  # MemoryError, ImportError, SyntaxError: told to the host
