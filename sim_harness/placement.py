@@ -6,6 +6,7 @@ import math
 import random
 
 from shared_algo.params import N_AGENTS
+from shared_algo.sensing import inside_polygon, nearest_on_polygon
 from sim_harness.kinematics import Pack, all_branches
 
 MIN_REACH_FRACTION = 0.25  # a start keeps every rod's horizontal reach above this * rod length
@@ -89,6 +90,31 @@ def check_start(geometry, ax, ay, nodes):
     return None
 
 
+def obstacle_problem(sc, ax, ay):
+    """The worst overlap of an agent's footprint with one of sc's obstacles, or None."""
+    r = sc.geometry["agent_radius_m"]
+    worst = None
+    for i in range(N_AGENTS):
+        for k, (ox, oy, orad) in enumerate(sc.discs):
+            c = math.hypot(ax[i] - ox, ay[i] - oy) - orad - r
+            if c < 0.0 and (worst is None or c < worst[0]):
+                worst = (c, i, sc.obstacle_label("disc", k))
+        for k, poly in enumerate(sc.polygons):
+            qx, qy = nearest_on_polygon(ax[i], ay[i], poly)
+            d = math.hypot(ax[i] - qx, ay[i] - qy)
+            c = -d - r if inside_polygon(ax[i], ay[i], poly) else d - r  # footprint to edge
+            if c < 0.0 and (worst is None or c < worst[0]):
+                worst = (c, i, sc.obstacle_label("polygon", k))
+    if worst is None:
+        return None
+    return "agent %d starts inside %s (clearance %.3f m, footprint to edge)" % (worst[1], worst[2], worst[0])
+
+
+def _failure(sc, problem):
+    """A PlacementError for `problem`, naming the scenario file when sc was read from one."""
+    return PlacementError(problem if sc.source is None else "%s: %s" % (sc.source, problem))
+
+
 class Start:
     """A start configuration: agents ax, ay [m], headings [rad], nodes [(x, y, z)] [m], pack
     (a kinematics.Pack set to it), and notes (what was changed from the request, if anything)."""
@@ -114,11 +140,11 @@ def start_from_agents(sc, rng):
         if best is None or pack.tilt_deg() < best.tilt_deg():
             best = pack
     if best is None:
-        raise PlacementError("start.agents: the load cannot be assembled on these agent positions")
+        raise _failure(sc, "start.agents: the load cannot be assembled on these agent positions")
     nodes = [(best.nx[j], best.ny[j], best.nz[j]) for j in range(3)]
-    problem = check_start(g, ax, ay, nodes)
+    problem = check_start(g, ax, ay, nodes) or obstacle_problem(sc, ax, ay)
     if problem is not None:
-        raise PlacementError("start.agents: %s" % problem)
+        raise _failure(sc, "start.agents: %s" % problem)
     headings = ([math.radians(h) for h in sc.heading_deg] if sc.heading_deg
                 else [rng.uniform(-math.pi, math.pi) for _ in range(N_AGENTS)])
     best.set_from_nodes(ax, ay, nodes)
@@ -129,8 +155,9 @@ def start_from_agents(sc, rng):
 
 def start_configuration(sc, rng=None):
     """The start of scenario `sc`. With sc.random_start, tilt direction, yaw and spreads are drawn
-    from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid; with
-    sc.agents, the load is solved from the given agent positions."""
+    from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid (no
+    footprints overlapping each other or an obstacle); with sc.agents, the load is solved from
+    the given agent positions. PlacementError names the scenario file (sc.source), if any."""
     g = sc.geometry
     rng = rng if rng is not None else random.Random(sc.seed)
     if sc.agents:
@@ -141,8 +168,8 @@ def start_configuration(sc, rng=None):
     top = highest_start(g, tilt)
     if height > top:
         if sc.height_m is not None:
-            raise PlacementError("start.height_m: %.3f m is too high for a %.1f deg tilt with %.3f m rods "
-                                 "(at most %.3f m)" % (height, sc.tilt_deg, g["rod_m"], top))
+            raise _failure(sc, "start.height_m: %.3f m is too high for a %.1f deg tilt with %.3f m rods "
+                               "(at most %.3f m)" % (height, sc.tilt_deg, g["rod_m"], top))
         notes.append("start lowered from %.3f m to %.3f m: a %.1f deg tilt cannot be assembled higher"
                      % (height, top, sc.tilt_deg))
         height = top
@@ -161,11 +188,14 @@ def start_configuration(sc, rng=None):
         except PlacementError as e:
             problem = str(e)
             continue
-        problem = check_start(g, ax, ay, nodes)
+        # a random start redraws until its footprints clear each other and the obstacles too
+        problem = check_start(g, ax, ay, nodes) or obstacle_problem(sc, ax, ay)
         if problem is None:
             break
     if problem is not None:
-        raise PlacementError("start: %s" % problem)
+        if sc.random_start:
+            problem = "no valid random start in %d draws, the last: %s" % (MAX_DRAWS, problem)
+        raise _failure(sc, "start: %s" % problem)
     if sc.heading_deg:
         headings = [math.radians(h) for h in sc.heading_deg]
     else:

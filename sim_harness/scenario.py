@@ -5,6 +5,7 @@ ScenarioError("file: field: problem") on the first bad one."""
 import dataclasses
 import math
 import pathlib
+import re
 import tomllib
 
 from shared_algo import params as algo_params
@@ -52,10 +53,19 @@ class Scenario:
     # controller
     controller: str = "toggle"
     gains: dict = dataclasses.field(default_factory=dict)
+    # set by load() and parse(), not fields (a scenario built in code has neither):
+    source = None                     # the file it was read from, for error messages
+    obstacle_order = None             # file index of each disc and polygon: ([n], [n])
 
     @property
     def geometry(self):
         return algo_params.geometry(self.preset)
+
+    def obstacle_label(self, kind, i):
+        """The file's name of disc or polygon i ("obstacles[n]"); built in code: discs first."""
+        if self.obstacle_order is not None:
+            return "obstacles[%d]" % self.obstacle_order[kind == "polygon"][i]
+        return "obstacles[%d]" % (i if kind == "disc" else len(self.discs) + i)
 
     def controller_params(self):
         p = algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
@@ -74,6 +84,10 @@ _SECTIONS = {
     "controller": None,  # name plus any controller parameter
 }
 _RENAME = {("start", "random"): "random_start", ("goal", "xy"): "goal", ("goal", "tol_m"): "goal_tol_m"}
+# controller parameters another field sets (Scenario.controller_params would override them)
+_SET_ELSEWHERE = {"goal_tol": "goal.tol_m"}
+# a name the output files are named after: no path separators, not hidden
+_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 
 
 def _number(v):
@@ -137,6 +151,9 @@ def parse(doc, source="<scenario>"):
             for k, v in value.items():
                 if k == "name":
                     sc.controller = _check("%s: controller.name" % source, str, v)
+                elif k in _SET_ELSEWHERE:
+                    raise ScenarioError("%s: controller.%s: set it with %s (that one would override it)"
+                                        % (source, k, _SET_ELSEWHERE[k]))
                 elif k in algo_params.CONTROLLER_DEFAULTS or k in parameter_defaults():
                     sc.gains[k] = _check("%s: controller.%s" % (source, k), float, v)
                 else:
@@ -144,10 +161,11 @@ def parse(doc, source="<scenario>"):
                     raise ScenarioError("%s: controller.%s: unknown controller parameter (known: name, %s)"
                                         % (source, k, ", ".join(known)))
         elif key == "obstacles":
-            sc.discs, sc.polygons = _obstacles(source, value)
+            sc.discs, sc.polygons, sc.obstacle_order = _obstacles(source, value)
         elif key in _SECTIONS[""]:
-            if key != "description":
-                setattr(sc, key, _check("%s: %s" % (source, key), _SECTIONS[""][key], value))
+            v = _check("%s: %s" % (source, key), _SECTIONS[""][key], value)
+            if key != "description":  # checked, not kept
+                setattr(sc, key, v)
         else:
             raise ScenarioError("%s: %s: unknown field (known: %s)" % (
                 source, key, ", ".join(sorted(set(_SECTIONS) - {""} | set(_SECTIONS[""]) | {"obstacles"}))))
@@ -158,7 +176,7 @@ def parse(doc, source="<scenario>"):
 def _obstacles(source, value):
     if not isinstance(value, list):
         raise ScenarioError("%s: obstacles: expected [[obstacles]] tables" % source)
-    discs, polys = [], []
+    discs, polys, order = [], [], ([], [])
     for n, ob in enumerate(value):
         where = "%s: obstacles[%d]" % (source, n)
         if not isinstance(ob, dict) or len(ob) != 1 or not ({"disc", "polygon"} & set(ob)):
@@ -168,12 +186,57 @@ def _obstacles(source, value):
             if not (isinstance(d, list) and len(d) == 3 and all(_number(c) for c in d) and d[2] > 0):
                 raise ScenarioError("%s.disc: expected [x, y, r] with r > 0 in metres, got %r" % (where, d))
             discs.append(tuple(float(c) for c in d))
+            order[0].append(n)
         else:
             p = ob["polygon"]
             if not (isinstance(p, list) and len(p) >= 3):
                 raise ScenarioError("%s.polygon: expected at least 3 [x, y] vertices" % where)
-            polys.append([_check("%s.polygon[%d]" % (where, k), "xy", v) for k, v in enumerate(p)])
-    return discs, polys
+            poly = [_check("%s.polygon[%d]" % (where, k), "xy", v) for k, v in enumerate(p)]
+            problem = _polygon_problem(poly)
+            if problem is not None:
+                raise ScenarioError("%s.polygon: %s" % (where, problem))
+            polys.append(poly)
+            order[1].append(n)
+    return discs, polys, order
+
+
+def _cross(a, b, c):
+    """z of (b - a) x (c - a): > 0 when c is left of a -> b, 0 when collinear."""
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def _on(a, b, p):
+    """Whether p, collinear with a and b, lies on the segment a-b."""
+    return min(a[0], b[0]) <= p[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= p[1] <= max(a[1], b[1])
+
+
+def _touch(a, b, c, d):
+    """Whether the segments a-b and c-d share a point."""
+    o1, o2, o3, o4 = _cross(a, b, c), _cross(a, b, d), _cross(c, d, a), _cross(c, d, b)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return True
+    return ((o1 == 0 and _on(a, b, c)) or (o2 == 0 and _on(a, b, d))
+            or (o3 == 0 and _on(c, d, a)) or (o4 == 0 and _on(c, d, b)))
+
+
+def _polygon_problem(poly):
+    """What is wrong with a polygon [(x, y), ...], or None: zero area (collinear vertices) or
+    two edges crossing or touching (self-intersecting; a spike back along an edge included)."""
+    # a repeated vertex (a closed ring's last = first, say) is harmless: check without it
+    v = [p for k, p in enumerate(poly) if p != poly[k - 1]] or poly[:1]
+    n = len(v)
+    far = max(v, key=lambda p: (p[0] - v[0][0]) ** 2 + (p[1] - v[0][1]) ** 2)
+    size2 = (far[0] - v[0][0]) ** 2 + (far[1] - v[0][1]) ** 2
+    if n < 3 or all(abs(_cross(v[0], far, p)) <= 1e-9 * size2 for p in v):
+        return "has zero area (its vertices are collinear)"
+    edges = [(v[k], v[(k + 1) % n]) for k in range(n)]
+    for i in range(n):  # every two edges that are not neighbours (sharing a vertex) stay apart
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue
+            if _touch(*edges[i], *edges[j]):
+                return "self-intersecting: edges %d and %d cross" % (i, j)
+    return None
 
 
 def _validate(sc, source):
@@ -187,20 +250,33 @@ def _validate(sc, source):
     from host.route import ROUTES
     if sc.route not in ROUTES:
         raise ScenarioError("%s: goal.route: unknown route %r (known: %s)" % (source, sc.route, ", ".join(ROUTES)))
+    if not sc.name:
+        raise ScenarioError("%s: name: must not be empty (the output files are named after it)" % source)
+    if not _NAME.fullmatch(sc.name):
+        raise ScenarioError("%s: name: %r is not usable as a file name (letters, digits, '-', '_', '.'; "
+                            "not starting with '.')" % (source, sc.name))
     bounds = [("start.tilt_deg", sc.tilt_deg, 0.0, 45.0), ("sim.duration_s", sc.duration_s, 1e-3, 3600.0),
               ("sim.rate_hz", sc.rate_hz, 1.0, 1000.0), ("sim.sensor_range_m", sc.sensor_range_m, 0.0, 10.0),
               ("sim.noise_height_m", sc.noise_height_m, 0.0, 0.1), ("sim.noise_position_m", sc.noise_position_m, 0.0, 0.1),
-              ("sim.loss", sc.loss, 0.0, 1.0), ("goal.tol_m", sc.goal_tol_m, 1e-4, 10.0),
+              ("goal.tol_m", sc.goal_tol_m, 1e-4, 10.0),
               ("start.spread_jitter_deg", sc.spread_jitter_deg, 0.0, 40.0)]
     for field, v, lo, hi in bounds:
         if not lo <= v <= hi:
             raise ScenarioError("%s: %s: %g is outside [%g, %g]" % (source, field, v, lo, hi))
+    if not 0.0 <= sc.loss < 1.0:  # at 1 no packet ever arrives (as pack compare --loss)
+        raise ScenarioError("%s: sim.loss: must be in [0, 1), got %g" % (source, sc.loss))
     if sc.spread_deg and not all(5.0 <= s <= 120.0 for s in sc.spread_deg):
         raise ScenarioError("%s: start.spread_deg: each spread must be in [5, 120] degrees" % source)
     try:
-        sc.controller_params()
+        p = sc.controller_params()
     except ValueError as e:
         raise ScenarioError("%s: controller: %s" % (source, e)) from None
+    # the rods reach node heights strictly between their lower joints and a rod above them
+    g = sc.geometry
+    lo, hi = g["joint_z_m"], g["joint_z_m"] + g["rod_m"]
+    if not lo < p["node_z"] < hi:
+        raise ScenarioError("%s: controller.node_z: %g m is out of reach: preset %s's rods reach "
+                            "(%g, %g) m" % (source, p["node_z"], sc.preset, lo, hi))
 
 
 def load(name_or_path):
@@ -210,11 +286,18 @@ def load(name_or_path):
         path = SCENARIO_DIR / (str(name_or_path) + ".toml")
     if not path.is_file():
         raise ScenarioError("%s: no such scenario file (built-in: %s)" % (name_or_path, ", ".join(names())))
+    data = path.read_bytes()
     try:
-        doc = tomllib.loads(path.read_text())
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ScenarioError("%s: not valid UTF-8 (byte %d, line %d)"
+                            % (path, e.start, data.count(b"\n", 0, e.start) + 1)) from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError("%s: not valid TOML: %s" % (path, e)) from None
     sc = parse(doc, str(path))
+    sc.source = str(path)
     if sc.name == "default":
         sc.name = path.stem
     return sc

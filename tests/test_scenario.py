@@ -36,6 +36,12 @@ def write(tmp_path, text):
     ("[[obstacles]]\nbox = [1.0]", "obstacles[0]"),
     ("seed = 1.5", "seed"),
     ("nonsense = 3", "nonsense"),
+    ("name = 'a/b'", "name"),
+    ("description = 5", "description"),
+    ("[sim]\nloss = 1.0", "sim.loss"),
+    ("[controller]\nnode_z = 5.0", "controller.node_z"),
+    ("[controller]\ngoal_tol = 0.5", "controller.goal_tol"),
+    ("[[obstacles]]\npolygon = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]", "obstacles[0].polygon"),
 ])
 def test_bad_field_is_named(tmp_path, text, field):
     p = write(tmp_path, text)
