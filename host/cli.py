@@ -3,6 +3,7 @@ Errors of any command surface as one line, `pack: <command>: <reason>`, and exit
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 
@@ -16,10 +17,106 @@ class PackError(Exception):
     """A user-facing failure of a command; its message is one line."""
 
 
-def _write_json(path, obj):
+class Parser(argparse.ArgumentParser):
+    """Usage errors are one line and exit status 1, like every other error (2 is a failed run)."""
+
+    def error(self, message):
+        self.exit(1, "%s: %s\n" % (self.prog.replace(" ", ": "), message))
+
+
+class Help(argparse.ArgumentDefaultsHelpFormatter):
+    """--help shows each default, unless the help text already gives it or there is none."""
+
+    def _get_help_string(self, action):
+        if "default" in (action.help or "") or action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+# ---- flag types: a bad value is a one-line usage error naming the flag --------------------
+def number(lo, hi):
+    """A float in [lo, hi] (NaN never is)."""
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            v = None
+        if v is None or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError("expected a number in [%g, %g], got %r" % (lo, hi, text))
+        return v
+    return parse
+
+
+def integer(lo):
+    """An integer >= lo."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < lo:
+            raise argparse.ArgumentTypeError("expected an integer >= %d, got %r" % (lo, text))
+        return v
+    return parse
+
+
+# the limits of a scenario file (sim_harness/scenario.py)
+TILT_DEG = number(0.0, 45.0)
+DURATION_S = number(1e-3, 3600.0)
+RATE_HZ = number(1.0, 1000.0)
+TRIALS = integer(1)
+WORKERS = integer(0)
+SEED = integer(0)  # random.Random(-n) draws what random.Random(n) does; numpy refuses -n
+
+
+def controller(name):
+    """A controller the simulator can run."""
+    from sim_harness.runner import controller_names
+    if name not in controller_names():
+        raise argparse.ArgumentTypeError("unknown controller %r (known: %s)"
+                                         % (name, ", ".join(controller_names())))
+    return name
+
+
+# ---- output files: checked before a long run, so a bad path costs no time -----------------
+def out_dir(path):
+    """Create the folder `path` (and its parents)."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    if path.exists() and not path.is_dir():
+        raise PackError("%s: not a folder" % path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PackError("%s: cannot create the folder (%s)" % (path, e.strerror)) from None
+    return path
+
+
+def out_file(path):
+    """Check that the file `path` can be written: create its folder, open it, leave no new file."""
+    path = pathlib.Path(path)
+    out_dir(path.parent)
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as e:
+        raise PackError("%s: cannot write (%s)" % (path, e.strerror)) from None
+    if not existed:
+        path.unlink()
+    return path
+
+
+def write_error(e, path):
+    """A PackError for an OSError writing `path`."""
+    return PackError("%s: cannot write (%s)" % (e.filename or path, e.strerror or e))
+
+
+def _write_json(path, obj):
+    path = out_file(path)
+    try:
+        path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    except OSError as e:
+        raise write_error(e, path) from None
 
 
 def _scenario(name):
@@ -35,40 +132,48 @@ def do_sim(args):
     from sim_harness import plots, record, runner
     from sim_harness.placement import PlacementError
     sc = _scenario(args.scenario)
+    given = pathlib.Path(args.scenario)
+    where = args.scenario if given.suffix or given.exists() else sc.name  # a file: its path
     if args.seed is not None:
         sc.seed = args.seed
     if args.duration_s is not None:
         sc.duration_s = args.duration_s
     if args.route is not None:
         sc.route = args.route
+    out = out_dir(args.out)
+    files = [out / ("%s.csv" % sc.name), out / ("%s.png" % sc.name), out / ("%s.json" % sc.name)]
+    if args.json:
+        files.append(out_file(args.json))
     try:
         run = runner.run(sc, controller=args.controller)
     except (PlacementError, ValueError) as e:
-        raise PackError("%s: %s" % (sc.name, e)) from None
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    traj = record.write_csv(run, out / ("%s.csv" % sc.name))
-    fig = plots.run_figure(run, out / ("%s.png" % sc.name))
+        msg = str(e)  # a start drawn from a file already names it
+        raise PackError(msg if msg.startswith(str(args.scenario)) else "%s: %s" % (where, msg)) from None
     summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
                    seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
     summary["route"] = None if run.route is None else {
         "length_m": run.route.length_m, "round": run.route.routed, "path": run.route.path}
     summary["jacobian_condition"] = record.jacobian_conditions(run)
-    _write_json(args.json or out / ("%s.json" % sc.name), summary)
+    try:
+        record.write_csv(run, files[0])
+        plots.run_figure(run, files[1])
+    except OSError as e:
+        raise write_error(e, out) from None
+    for f in files[2:]:
+        _write_json(f, summary)
     print(record.summary_text(run))
     j = summary["jacobian_condition"]
     print("  cond(J1) start %.1f, end %.1f, max %.1f; cond(J2) max %.2f (Eq. 1-2)"
           % (j["J1"]["start"], j["J1"]["end"], j["J1"]["max"], j["J2"]["max"]))
-    print("wrote %s, %s, %s" % (traj, fig, args.json or out / ("%s.json" % sc.name)))
+    print("wrote %s" % ", ".join(map(str, files)))
     return 0 if summary["success"] else 2
 
 
 def add_sim(p):
-    p.add_argument("--scenario", default="obstacle-course",
-                   help="built-in scenario name or a TOML file (default: obstacle-course)")
-    p.add_argument("--controller", help="controller name (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="override the scenario's seed")
-    p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--scenario", default="obstacle-course", help="built-in scenario name or a TOML file")
+    p.add_argument("--controller", type=controller, help="controller name (default: the scenario's)")
+    p.add_argument("--seed", type=SEED, help="override the scenario's seed")
+    p.add_argument("--duration-s", type=DURATION_S, help="override the scenario's duration [s]")
     p.add_argument("--route", choices=ROUTES,
                    help="override the scenario's goal.route: planned heads along a route round the "
                    "obstacles too wide to pass under the load")
@@ -94,21 +199,24 @@ def add_scenarios(p):
 def do_montecarlo(args):
     from sim_harness import montecarlo, plots
     from shared_algo.params import PRESETS
-    from sim_harness.runner import controller_names
+    from sim_harness.placement import PlacementError
     if args.preset not in PRESETS:
         raise PackError("--preset: unknown preset %r (known: %s)" % (args.preset, ", ".join(sorted(PRESETS))))
-    if args.controller not in controller_names():
-        raise PackError("--controller: unknown controller %r (known: %s)"
-                        % (args.controller, ", ".join(controller_names())))
-    if args.trials < 1 or args.workers < 0:
-        raise PackError("--trials must be at least 1 and --workers at least 0")
+    wrote = [out_file(args.json), out_file(args.hist or pathlib.Path(args.json).with_suffix(".png"))]
+    if args.trials_json:
+        wrote.append(out_file(args.trials_json))
+    hist = wrote[1]
     sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
                                    controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
-    rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
-                                        progress=not args.quiet)
-    hist = pathlib.Path(args.hist or pathlib.Path(args.json).with_suffix(".png"))
-    hist.parent.mkdir(parents=True, exist_ok=True)
-    plots.settle_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
+    try:
+        rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
+                                            progress=not args.quiet)
+    except PlacementError as e:
+        raise PackError(str(e)) from None
+    try:
+        plots.settle_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
+    except OSError as e:
+        raise write_error(e, hist) from None
     rep["histogram"] = str(hist)
     _write_json(args.json, rep)
     if args.trials_json:
@@ -122,20 +230,20 @@ def do_montecarlo(args):
     print("failures: %s; worst residual %.1e m; node jumps %d; wall %.1f s on %d workers (%.0f steps/s)"
           % (rep["failures"] or "none", rep["max_residual_m"], rep["node_jumps"], rep["wall_s"],
              rep["workers"], rep["steps_per_s"]))
-    print("wrote %s, %s" % (args.json, hist))
+    print("wrote %s" % ", ".join(map(str, wrote)))
     return 0
 
 
 def add_montecarlo(p):
-    p.add_argument("--trials", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
-    p.add_argument("--preset", default="paper-sim")
-    p.add_argument("--tilt-deg", type=float, default=10.0)
-    p.add_argument("--horizon-s", type=float, default=15.0)
-    p.add_argument("--rate-hz", type=float, default=50.0)
-    p.add_argument("--controller", default="toggle")
-    p.add_argument("--json", default="out/montecarlo.json")
+    p.add_argument("--trials", type=TRIALS, default=1000, help="trials")
+    p.add_argument("--seed", type=SEED, default=1, help="seed of the study (trial k: montecarlo.trial_seed)")
+    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default 0: one per core)")
+    p.add_argument("--preset", default="paper-sim", help="parameter preset")
+    p.add_argument("--tilt-deg", type=TILT_DEG, default=10.0, help="start tilt [deg], in [0, 45]")
+    p.add_argument("--horizon-s", type=DURATION_S, default=15.0, help="time per trial [s], in [0.001, 3600]")
+    p.add_argument("--rate-hz", type=RATE_HZ, default=50.0, help="control rate [Hz], in [1, 1000]")
+    p.add_argument("--controller", type=controller, default="toggle", help="controller name")
+    p.add_argument("--json", default="out/montecarlo.json", help="the report")
     p.add_argument("--hist", help="settle-time histogram PNG (default: next to --json)")
     p.add_argument("--trials-json", help="also write every trial's summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -149,9 +257,25 @@ def do_bench(args):
 
 
 def add_bench(p):
-    p.add_argument("--trials", type=int, default=1000, help="trials of the Monte-Carlo timing")
-    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--trials", type=TRIALS, default=1000, help="trials of the Monte-Carlo timing")
+    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default 0: one per core)")
     p.add_argument("--no-micropython", action="store_true", help="skip the on-interpreter benchmark")
+
+
+# ---- courses -----------------------------------------------------------------------------
+def do_courses(args):
+    """sim_harness.courses.do_courses, with its flags and output paths checked first."""
+    if not [c for c in args.controllers.split(",") if c.strip()]:
+        raise PackError("--controllers: empty list")
+    if args.seed < 0:
+        raise PackError("argument --seed: expected an integer >= 0, got '%d'" % args.seed)
+    out_file(args.json)
+    if args.export:
+        out_dir(args.export)
+    try:
+        return courses.do_courses(args)
+    except OSError as e:
+        raise write_error(e, args.export) from None
 
 
 # ---- hil ---------------------------------------------------------------------------------
@@ -175,6 +299,7 @@ def do_hil(args):
 
     from shared_algo.controller import CONTROLLERS
     sc = _scenario(args.scenario)
+    out_file(args.json)  # before the run
     if args.controller is not None:
         if args.controller not in CONTROLLERS:
             raise PackError("--controller: %r is not one a robot can run (known: %s)"
@@ -251,10 +376,12 @@ def add_hil(p):
                         "leaves a board")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, default) or realtime (wall clock, link model)")
-    p.add_argument("--duration-s", type=float, help="override the scenario's duration [s]")
-    p.add_argument("--loss", type=float, default=0.0, help="realtime: probability a packet is dropped (default 0)")
-    p.add_argument("--delay-ms", type=float, default=0.0, help="realtime: link delay [ms] (default 0)")
-    p.add_argument("--jitter-ms", type=float, default=0.0, help="realtime: extra delay, uniform in [0, J] ms")
+    p.add_argument("--duration-s", type=DURATION_S, help="override the scenario's duration [s]")
+    p.add_argument("--loss", type=number(0.0, 1.0), default=0.0,
+                   help="realtime: probability a packet is dropped (default 0)")
+    p.add_argument("--delay-ms", type=number(0.0, 10000.0), default=0.0, help="realtime: link delay [ms] (default 0)")
+    p.add_argument("--jitter-ms", type=number(0.0, 10000.0), default=0.0,
+                   help="realtime: extra delay, uniform in [0, J] ms")
     p.add_argument("--loss-robot", action="append", metavar="ROBOT=P",
                    help="realtime: loss of one robot's link (repeatable), e.g. 2=0.5")
     p.add_argument("--delay-robot", action="append", metavar="ROBOT=MS",
@@ -262,9 +389,9 @@ def add_hil(p):
     p.add_argument("--uplink", action="store_true",
                    help="realtime: the link model applies to robot -> sim telemetry too")
     p.add_argument("--link-seed", type=int, default=1, help="seed of the link model (default 1)")
-    p.add_argument("--telemetry-hz", type=float, default=100.0,
-                   help="realtime: the robots' telemetry rate, (0, 100] (default 100)")
-    p.add_argument("--reply-timeout-s", type=float, default=2.0,
+    p.add_argument("--telemetry-hz", type=number(0.1, 100.0), default=100.0,
+                   help="realtime: the robots' telemetry rate, [0.1, 100] (default 100)")
+    p.add_argument("--reply-timeout-s", type=number(0.01, 600.0), default=2.0,
                    help="a robot silent this long is an error and every robot is killed (default 2)")
     p.add_argument("--world", choices=("direct", "motive"), default="direct",
                    help="direct: sim state -> sensing in process; motive: sim -> fake Motive (NatNet 4.1) -> "
@@ -298,7 +425,11 @@ def do_relay(args):
             raise PackError(str(e)) from None
     try:
         r = relay.Relay(cfg, key, sock=sock, recorder=rec)
+    except relay.AddressError as e:  # it names the file and the robot
+        sock.close()
+        raise PackError(str(e)) from None
     except OSError as e:
+        sock.close()
         raise PackError("cannot resolve a robot address: %s" % e) from None
     if rec is not None:
         rec.attach(r)
@@ -410,7 +541,7 @@ COMMANDS = {
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
     "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
-    "courses": (courses.do_courses, courses.add_courses,
+    "courses": (do_courses, courses.add_courses,
                 "the generated obstacle-course benchmark: success per controller and course family"),
     "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
@@ -418,30 +549,40 @@ COMMANDS = {
 
 
 def parser():
-    ap = argparse.ArgumentParser(prog="pack", description="Robotic pack toolkit: simulate, study, "
-                                 "flash and run six communication-free load-carrying robots.")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    ap = Parser(prog="pack", description="Robotic pack toolkit: simulate, study, "
+                "flash and run six communication-free load-carrying robots.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name, (_, add, help_text) in COMMANDS.items():
-        add(sub.add_parser(name, help=help_text, description=help_text))
+        add(sub.add_parser(name, help=help_text, description=help_text, formatter_class=Help))
     return ap
 
 
 def main(argv=None):
+    """Run one command; returns the exit status."""
     ap = parser()
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (1)
+        return e.code
     if not args.command:
         ap.print_help()
         return 1
     handler = COMMANDS[args.command][0]
     try:
-        return handler(args)
+        rc = handler(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return rc
     except PackError as e:
         print("pack: %s: %s" % (args.command, e), file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("pack: %s: interrupted" % args.command, file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `pack sim | head`: stop quietly (the recipe of Python's signal docs)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import host.cli  # not this __main__ copy: other modules raise host.cli.PackError
+    sys.exit(host.cli.main())

@@ -23,7 +23,7 @@ def _list(text, kind, what):
 
 
 def do_compare(args):
-    from host.cli import PackError
+    from host.cli import PackError, out_file, write_error
     from shared_algo.params import PRESETS
     from sim_harness import compare, runner
     from sim_harness.placement import PLACEMENTS
@@ -47,10 +47,11 @@ def do_compare(args):
         raise PackError("--noise-mm: each value must be in [0, 100]")
     if any(not 0.0 <= x < 1.0 for x in loss):
         raise PackError("--loss: each value must be in [0, 1)")
-    if args.trials < 1 or args.workers < 0:
-        raise PackError("--trials must be at least 1 and --workers at least 0")
     if args.push_cm < 0.0 or (args.push_cm > 0.0 and not 0.0 < args.push_at_s < args.horizon_s):
         raise PackError("--push-cm must be >= 0 and --push-at-s inside the horizon")
+    path = out_file(args.json)  # before the run: a bad path costs no time
+    if args.trials_json:
+        out_file(args.trials_json)
     try:
         rep = compare.run_compare(controllers, args.trials, noise_mm=noise, loss=loss,
                                   placements=placements, seed=args.seed, workers=args.workers or None,
@@ -60,13 +61,12 @@ def do_compare(args):
     except ValueError as e:
         raise PackError(str(e)) from None
     detail = rep.pop("trials_detail", None)
-    path = pathlib.Path(args.json)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(rep, indent=2, default=float) + "\n")
-    if detail is not None:
-        tj = pathlib.Path(args.trials_json)
-        tj.parent.mkdir(parents=True, exist_ok=True)
-        tj.write_text(json.dumps(detail, default=float) + "\n")
+    try:
+        path.write_text(json.dumps(rep, indent=2, default=float) + "\n")
+        if detail is not None:
+            pathlib.Path(args.trials_json).write_text(json.dumps(detail, default=float) + "\n")
+    except OSError as e:
+        raise write_error(e, path) from None
     print("%d trials per cell, seed %d, %s, %.0f deg tilt, %.0f s horizon; %.1f s wall on %d workers"
           % (rep["trials"], rep["seed"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["wall_s"],
              rep["workers"]))
@@ -76,17 +76,19 @@ def do_compare(args):
 
 
 def add_compare(p):
+    from host.cli import DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS
     p.add_argument("--controllers", default="toggle,trim,oracle",
                    help="comma-separated controller names (default: toggle,trim,oracle)")
-    p.add_argument("--trials", type=int, default=1000, help="trials per cell (default 1000)")
+    p.add_argument("--trials", type=TRIALS, default=1000, help="trials per cell (default 1000)")
     p.add_argument("--noise-mm", default="0,1,2", help="height noise std values [mm] (default 0,1,2)")
     p.add_argument("--loss", default="0,0.1,0.3", help="packet loss probabilities (default 0,0.1,0.3)")
     p.add_argument("--placement", default="nominal,wide", help="start placements (default nominal,wide)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
-    p.add_argument("--preset", default="paper-sim")
-    p.add_argument("--tilt-deg", type=float, default=10.0)
-    p.add_argument("--horizon-s", type=float, default=15.0)
+    p.add_argument("--seed", type=SEED, default=1, help="seed of the trials (default 1)")
+    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default: one per core)")
+    p.add_argument("--preset", default="paper-sim", help="parameter preset (default paper-sim)")
+    p.add_argument("--tilt-deg", type=TILT_DEG, default=10.0, help="start tilt [deg], in [0, 45] (default 10)")
+    p.add_argument("--horizon-s", type=DURATION_S, default=15.0,
+                   help="time per trial [s], in [0.001, 3600] (default 15)")
     p.add_argument("--push-cm", type=float, default=0.0,
                    help="disturbance: push two agents this far mid-run (0: none; the lab test: 5)")
     p.add_argument("--push-at-s", type=float, default=5.0, help="when the push comes [s]")

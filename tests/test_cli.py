@@ -7,7 +7,7 @@ from host.cli import main
 
 
 def test_help_on_every_command():
-    for cmd in ("sim", "scenarios", "montecarlo", "bench"):
+    for cmd in ("sim", "scenarios", "montecarlo", "compare", "courses", "figures", "bench"):
         r = subprocess.run([sys.executable, "-m", "host.cli", cmd, "--help"], capture_output=True, text=True)
         assert r.returncode == 0 and "usage: pack " + cmd in r.stdout
 
