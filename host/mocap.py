@@ -99,6 +99,11 @@ class MocapSource:
     def poll(self, timeout_s: float = 0.0) -> Optional[Snapshot]:
         raise NotImplementedError
 
+    def body_names(self):
+        """The names of every body the system defines (tracked or not), or None if it does not
+        say: host.relay then names a configured body it does not stream."""
+        return None
+
     def close(self):
         raise NotImplementedError
 
@@ -136,6 +141,7 @@ class NatNetSource(MocapSource):
         self._last_defs_request = None
         self._unnamed = 0
         self._snapshots = 0
+        self._names_of = self._body_names = None
 
     def open(self):
         try:
@@ -187,6 +193,16 @@ class NatNetSource(MocapSource):
         self._snapshots += 1
         return Snapshot(frame.timestamp if frame.timestamp is not None else received,
                         frame.frame_number, received, self._latency(frame), bodies)
+
+    def body_names(self):
+        """The names of every rigid body in Motive's model definitions (streamed in each frame,
+        tracked or not), or None before they are known."""
+        names = self.client.names if self.client.model_defs is not None else None
+        if names is None:
+            return None
+        if names is not self._names_of:
+            self._names_of, self._body_names = names, frozenset(names.values())
+        return self._body_names
 
     def close(self):
         self.client.close()

@@ -1,12 +1,16 @@
 """The pack config (TOML) the relay runs from: which mocap rigid bodies are the six agents, the
 load (one body, or its three corners) and the obstacles; each robot's address; the goal, rates,
-limits and the key file. `load(path)` validates every field and raises
-PackConfigError("file: field: problem")."""
+limits and the key file. `load(path)` validates every field ([mocap] too: each source's options,
+MOCAP_OPTIONS) and raises PackConfigError("file: field: problem"). key_file defaults to the key
+`pack provision` makes (key.hex in the pack home, host/fleet/home.py), and key() refuses a key
+file others can read."""
 
 import dataclasses
 import math
 import os
 import pathlib
+import re
+import stat
 import tomllib
 
 from shared_algo import params as algo_params
@@ -54,13 +58,21 @@ class PackConfig:
         return algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
 
     def key(self):
-        """The pack key (32 bytes) from key_file: 64 hex digits, or 32 raw bytes."""
-        p = pathlib.Path(os.path.expanduser(self.key_file))
+        """The pack key (32 bytes) from key_file: 64 hex digits, or 32 raw bytes. Refused when
+        others can read or write it (as `pack provision` refuses its own key.hex)."""
+        p = pathlib.Path(os.path.expanduser(self.key_file or str(default_key_file())))
         try:
             raw = p.read_bytes()
         except OSError as e:
-            raise PackConfigError("%s: key_file: cannot read %s (%s); run `pack provision`"
-                                  % (self.path, p, e.strerror)) from None
+            hint = ("run `pack provision --pack pack.toml` (it writes %s)" % default_key_file()
+                    if p == default_key_file() else "give the key provisioned by `pack provision`, %s"
+                    % default_key_file())
+            raise PackConfigError("%s: pack.key_file: cannot read %s (%s); %s"
+                                  % (self.path, p, e.strerror, hint)) from None
+        mode = _exposed_mode(p)
+        if mode is not None:
+            raise PackConfigError("%s: pack.key_file: %s is readable by others (mode %04o): chmod 600 %s"
+                                  % (self.path, p, mode, p))
         text = raw.strip()
         if len(text) == 64:
             try:
@@ -69,7 +81,52 @@ class PackConfig:
                 pass
         if len(raw) == 32:
             return raw
-        raise PackConfigError("%s: key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+        raise PackConfigError("%s: pack.key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+
+
+def default_key_file():
+    """The key `pack provision` makes: key.hex in the pack home ($PACK_HOME, else
+    $XDG_CONFIG_HOME/robotic-pack, else ~/.config/robotic-pack; host/fleet/home.py)."""
+    from host.fleet import home  # noqa: PLC0415
+    return home.home() / "key.hex"
+
+
+def _exposed_mode(p):
+    """The mode of file p if others (group or world) can read or write it: its mode grants it
+    and every folder above it lets them through; else None."""
+    try:
+        mode = stat.S_IMODE(p.stat().st_mode)
+        parents = [stat.S_IMODE(d.stat().st_mode) for d in p.resolve().parents]
+    except OSError:
+        return None
+    for rw, x in ((0o006, 0o001), (0o060, 0o010)):  # others, group
+        if mode & rw and all(m & x for m in parents):
+            return mode
+    return None
+
+
+_DOTTED = re.compile(r"^[0-9.]+$")
+_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+
+
+def host_problem(host):
+    """Why `host` is neither an IPv4 address (a dotted quad of 0..255) nor a hostname, or None."""
+    if not isinstance(host, str) or not host.strip():
+        return "expected an IPv4 address or a hostname, got %r" % (host,)
+    if _DOTTED.match(host):
+        parts = host.split(".")
+        if len(parts) != 4 or not all(p.isdigit() and len(p) <= 3 and int(p) <= 255 for p in parts):
+            return "%r is not an IPv4 address (four numbers 0..255)" % host
+        return None
+    name = host[:-1] if host.endswith(".") else host
+    if len(name) > 253 or not all(_LABEL.match(label) for label in name.split(".")):
+        return "%r is not an IPv4 address or a hostname (letters, digits, '-' and '.')" % host
+    return None
+
+
+def is_multicast(addr):
+    """A dotted quad in 224.0.0.0/4."""
+    return host_problem(addr) is None and _DOTTED.match(addr) is not None and 224 <= int(addr.split(".")[0]) <= 239
 
 
 def default_node_offsets(preset):
@@ -101,6 +158,7 @@ def _known(where, table, known):
 
 def parse(doc, path="<pack config>"):
     cfg = PackConfig(path=str(path))
+    cfg.robot_index = {}
     _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller"})
     pk = doc.get("pack", {})
     _known("%s: pack" % path, pk, {"preset", "mode", "controller", "key_file", "rate_hz", "sensor_range_m",
@@ -116,7 +174,8 @@ def parse(doc, path="<pack config>"):
     if cfg.controller not in CONTROLLERS:
         raise PackConfigError("%s: pack.controller: unknown controller %r (known: %s)"
                               % (path, cfg.controller, ", ".join(sorted(CONTROLLERS))))
-    cfg.key_file = _str("%s: pack.key_file" % path, pk.get("key_file", "~/.config/robotic-pack/pack.key"))
+    # default: the key `pack provision` makes (read by key(), so $PACK_HOME counts when it runs)
+    cfg.key_file = _str("%s: pack.key_file" % path, pk["key_file"]) if "key_file" in pk else ""
     for name, lo, hi in (("rate_hz", 1, 1000), ("sensor_range_m", 0, 10), ("tilt_stop_deg", 0.5, 45),
                          ("frame_timeout_ms", 5, 5000), ("min_mocap_hz", 0, 1000), ("min_packet_hz", 0, 1000)):
         if name in pk:
@@ -130,9 +189,7 @@ def parse(doc, path="<pack config>"):
     cfg.route = pk.get("route", cfg.route)
     if cfg.route not in ROUTES:
         raise PackConfigError("%s: pack.route: expected one of %s, got %r" % (path, ", ".join(ROUTES), cfg.route))
-    mc = dict(doc.get("mocap", {}))
-    cfg.source = _str("%s: mocap.source" % path, mc.pop("source", cfg.source))
-    cfg.source_options = mc
+    cfg.source, cfg.source_options = _mocap_section(doc.get("mocap", {}), path)
     ctl = doc.get("controller", {})
     for k, v in ctl.items():
         if k not in algo_params.CONTROLLER_DEFAULTS and k not in parameter_defaults():
@@ -198,9 +255,122 @@ def _robots_section(cfg, robots, path):
         port = r.get("port", 5800)
         if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
             raise PackConfigError("%s.port: expected a UDP port 1..65535, got %r" % (w, port))
-        cfg.robots.append(Robot(rid, _str(w + ".body", r.get("body")),
-                                _str(w + ".address", r.get("address", "pack-%d.local" % rid)), port))
+        address = r.get("address", "pack-%d.local" % rid)
+        problem = host_problem(address)
+        if problem:
+            raise PackConfigError("%s.address: %s" % (w, problem))
+        cfg.robots.append(Robot(rid, _str(w + ".body", r.get("body")), address, port))
+        cfg.robot_index[rid] = k  # where each robot is in the file, for messages (not a field)
     cfg.robots.sort(key=lambda r: r.id)
+
+
+
+# ---- [mocap]: the source and its options, checked here so a mistake is one line ----------------
+def _opt_int(lo, hi):
+    def check(where, v):
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise PackConfigError("%s: must be an integer in %d..%d, got %r" % (where, lo, hi, v))
+        return v
+    return check
+
+
+def _opt_num(lo, hi):
+    def check(where, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise PackConfigError("%s: must be a number in %g..%g, got %r" % (where, lo, hi, v))
+        return v
+    return check
+
+
+def _opt_bool(where, v):
+    if not isinstance(v, bool):
+        raise PackConfigError("%s: must be true or false, got %r" % (where, v))
+    return v
+
+
+def _opt_choice(*choices):
+    def check(where, v):
+        if v not in choices:
+            raise PackConfigError("%s: must be %s, got %r" % (where, " or ".join(repr(c) for c in choices), v))
+        return v
+    return check
+
+
+def _opt_str(where, v):
+    if not isinstance(v, str) or not v:
+        raise PackConfigError("%s: must be a non-empty string, got %r" % (where, v))
+    return v
+
+
+def _opt_host(where, v):
+    problem = host_problem(v)
+    if problem:
+        raise PackConfigError("%s: %s" % (where, problem))
+    return v
+
+
+def _opt_ipv4(where, v):
+    if host_problem(v) or not isinstance(v, str) or not _DOTTED.match(v):
+        raise PackConfigError("%s: must be an IPv4 address (four numbers 0..255), got %r" % (where, v))
+    return v
+
+
+def _opt_multicast(where, v):
+    if not (isinstance(v, str) and is_multicast(v)):
+        raise PackConfigError("%s: must be a multicast IPv4 address (224.0.0.0 to 239.255.255.255), got %r"
+                              % (where, v))
+    return v
+
+
+def _opt_scalar(where, v):
+    if isinstance(v, (dict, list)):
+        raise PackConfigError("%s: must be a string or a number, got %r" % (where, v))
+    return v
+
+
+_PORT = _opt_int(1, 65535)
+_UP_AXIS = _opt_choice("y", "z")
+_TIMEOUT = _opt_num(0.001, 600)
+MOCAP_OPTIONS = {  # source -> {option: check}; a source not here takes any option
+    "natnet": {"server_ip": _opt_host, "up_axis": _UP_AXIS, "connect_timeout_s": _TIMEOUT,
+               "modeldef_timeout_s": _TIMEOUT, "command_port": _PORT, "data_port": _PORT,
+               "local_ip": _opt_ipv4, "multicast": _opt_bool, "multicast_group": _opt_multicast,
+               "keepalive_interval_s": _TIMEOUT, "max_packets_per_poll": _opt_int(1, 10 ** 6),
+               "reset_frames": _opt_int(0, 10 ** 9), "app_name": _opt_str},
+    "motioncapture": {"system": _opt_str, "up_axis": _UP_AXIS, "connect_timeout_s": _TIMEOUT,
+                      "max_duration_s": _opt_num(0.001, 10 ** 7), "hostname": _opt_host,
+                      "interface_ip": _opt_ipv4, "port_command": _PORT, "*": _opt_scalar},
+    "replay": {"path": _opt_str, "speed": _opt_num(0, 1000), "timebase": _opt_choice("live", "recording")},
+    "sim": {"scenario": _opt_str, "speed": _opt_num(0, 1000), "controller": _opt_str,
+            "seed": _opt_int(0, 2 ** 32 - 1)},
+}
+MOCAP_REQUIRED = {"replay": ("path",)}
+
+
+def _mocap_section(mc, path):
+    """[mocap] -> (source name, its options), every option checked: a typo or a bad value is one
+    line naming mocap.<option>."""
+    from host.mocap import SOURCES  # noqa: PLC0415
+    if not isinstance(mc, dict):
+        raise PackConfigError("%s: mocap: expected a [mocap] table" % path)
+    mc = dict(mc)
+    source = mc.pop("source", "natnet")
+    if source not in SOURCES:
+        raise PackConfigError("%s: mocap.source: unknown mocap source %r (known: %s)"
+                              % (path, source, ", ".join(sorted(SOURCES))))
+    checks = MOCAP_OPTIONS.get(source)
+    if checks is None:  # a source registered by other code: its own checks
+        return source, mc
+    for k in MOCAP_REQUIRED.get(source, ()):
+        if k not in mc:
+            raise PackConfigError("%s: mocap.%s: missing (source %r needs it)" % (path, k, source))
+    for k, v in mc.items():
+        check = checks.get(k) or checks.get("*")
+        if check is None:
+            raise PackConfigError("%s: mocap.%s: unknown option for source %r (known: source, %s)"
+                                  % (path, k, source, ", ".join(sorted(c for c in checks if c != "*"))))
+        check("%s: mocap.%s" % (path, k), v)
+    return source, mc
 
 
 def load(path):

@@ -14,7 +14,9 @@ latched in the robots until `pack start`.
 """
 
 import collections
+import difflib
 import math
+import re
 import socket
 import time
 
@@ -26,6 +28,12 @@ from shared_algo.sensing import Measurement, PackState, sense
 
 REPLAN_S = 1.0        # route "planned": replanned at most this often ...
 REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
+MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
+_PLACEHOLDER = re.compile(r"^id\d+$")  # host.mocap's name of a body whose definition is not known yet
+
+
+class AddressError(OSError):
+    """A robot's address cannot be resolved; the message names the config field."""
 
 
 def yaw_of(q):
@@ -72,7 +80,7 @@ class Relay:
         self.now = now
         self.sock = sock
         self.recorder = recorder
-        self.links = [RobotLink(r, (resolve(r.host), r.port)) for r in cfg.robots]
+        self.links = [RobotLink(r, (self._resolve(resolve, r), r.port)) for r in cfg.robots]
         self.tx = wire.Sender(key, wire.HOST, seq0=int(time.time() * 1000) & 0xFFFFFFFF)  # newer on every start, mod 2^32
         self.rx = wire.Receiver(key, wire.HOST)
         self.params = cfg.controller_params()
@@ -95,7 +103,86 @@ class Relay:
         self.pack_stop = None  # reason the whole pack was stopped (latched until restart)
         self.tilt_deg = None
         self._cmd = 0
-        self.warnings = []
+        self.warnings = []  # what happened (stops, send failures), oldest first, MAX_WARNINGS at most
+        self._news = {}  # warning -> times, since the last status(): shown on its status line
+        self.streamed = None  # names of the bodies the mocap system streams, once known
+        self._streamed_defined = False  # ... from its model definitions (else: the names seen so far)
+        self._streamed_from = None
+        self.missing = {}  # config field -> warning, for each configured body not streamed
+
+    def _resolve(self, resolve, robot):
+        try:
+            return resolve(robot.host)
+        except (OSError, UnicodeError) as e:
+            raise AddressError("%s: %s.address: cannot resolve %r (%s)" % (
+                self.cfg.path, self._robot_field(robot.id), robot.host,
+                getattr(e, "strerror", None) or e)) from None
+
+    def _robot_field(self, rid):
+        k = (getattr(self.cfg, "robot_index", None) or {}).get(rid)
+        return "robots[%d]" % k if k is not None else "robots[id %d]" % rid
+
+    def warn(self, text):
+        """A warning: kept in self.warnings and shown on the next status line (repeats counted)."""
+        if text not in self._news and len(self._news) >= MAX_WARNINGS:
+            return  # nobody asks for the status: the log keeps the first ones
+        self._news[text] = self._news.get(text, 0) + 1
+        if self._news[text] == 1:
+            self.warnings.append(text)
+            del self.warnings[:-MAX_WARNINGS]
+
+    # ---- the configured bodies against what the mocap system streams --------------------------
+    def configured_bodies(self):
+        """[(config field, body name, what it is: a RobotLink, "load" or "obstacle")]."""
+        cfg = self.cfg
+        out = [("%s.body" % self._robot_field(link.id), link.body, link) for link in self.links]
+        if cfg.load_body is not None:
+            out.append(("load.body", cfg.load_body, "load"))
+        else:
+            out += [("load.corners[%d]" % j, n, "load") for j, n in enumerate(cfg.corner_bodies or ())]
+        out += [("obstacles[%d].body" % k, n, "obstacle") for k, (n, _r) in enumerate(cfg.obstacle_bodies)]
+        return out
+
+    def set_streamed(self, names):
+        """The names of every body the mocap system defines (NatNet: its model definitions);
+        None: not known (then the names seen in the frames so far stand in)."""
+        if names is None or names is self._streamed_from:
+            return
+        self._streamed_from = names  # the source hands out the same set while it holds
+        names = frozenset(names)
+        if not self._streamed_defined or names != self.streamed:
+            self._streamed_defined = True
+            self.streamed = names
+            self._check_bodies()
+
+    def _see(self, bodies):
+        if self._streamed_defined:
+            return
+        new = [n for n in bodies if n not in (self.streamed or ()) and not _PLACEHOLDER.match(n)]
+        if new or self.streamed is None:
+            self.streamed = frozenset(self.streamed or ()) | frozenset(new)
+            self._check_bodies()
+
+    def _check_bodies(self):
+        known = sorted(self.streamed)
+        shown = ", ".join(known[:12]) + (" and %d more" % (len(known) - 12) if len(known) > 12 else "")
+        self.missing = {}
+        for field, name, what in self.configured_bodies():
+            if name in self.streamed:
+                continue
+            lower = {n.lower(): n for n in known}
+            close = [lower[c] for c in difflib.get_close_matches(name.lower(), list(lower), n=1)]
+            consequence = ("robot %d is kept stopped" % what.id if isinstance(what, RobotLink) else
+                           "the pack is kept stopped" if what == "load" else
+                           "it is not avoided" + (" nor routed round" if self.cfg.route == "planned" else ""))
+            self.missing[field] = "%s = %r is not among the bodies the mocap streams (%s): %s%s" % (
+                field, name, shown or "none", consequence, " (did you mean %r?)" % close[0] if close else "")
+
+    def _missing_warning(self, name, what):
+        for field, n, w in self.configured_bodies():
+            if n == name and w is what and field in self.missing:
+                return self.missing[field]
+        return None
 
     # ---- the pack's state from one frame -------------------------------------------------
     def estimate(self, snap):
@@ -149,11 +236,13 @@ class Relay:
         now = self.now()
         self.last_frame_at = now
         self.frame_times.append(now)
+        self._see(snap.bodies)
         agents_ok, load_ok = self.estimate(snap)
         if self.recorder is not None:
             self.recorder.mocap(snap)
         if not load_ok:
-            self.stop_pack("the load lost tracking")
+            missing = [self.missing[f] for f, _n, w in self.configured_bodies() if w == "load" and f in self.missing]
+            self.stop_pack(missing[0] if missing else "the load lost tracking")
         elif self.tilt_deg > self.cfg.tilt_stop_deg:
             self.stop_pack("load tilt %.1f deg is past the %.1f deg limit" % (self.tilt_deg, self.cfg.tilt_stop_deg))
         elif self.cfg.route == "planned" and self.cfg.goal is not None and self.pack_stop is None:
@@ -163,7 +252,8 @@ class Relay:
             for i, link in enumerate(self.links):
                 if not agents_ok[i]:
                     if link.stopped_for is None:
-                        self.stop_robot(link, "its rigid body %r lost tracking" % link.body)
+                        self.stop_robot(link, self._missing_warning(link.body, link)
+                                        or "its rigid body %r lost tracking" % link.body)
                     continue
                 link.stopped_for = None
                 # a schedule, not a minimum gap: the first frame after each due time is sent, so
@@ -213,12 +303,13 @@ class Relay:
         link.stops += 1
         self._cmd += 1
         self._send(link, self.tx.command(link.id, self._cmd, wire.STOP))
-        self.warnings.append("robot %d stopped: %s" % (link.id, why))
+        self.warn("robot %d stopped: %s" % (link.id, why))
 
     def stop_pack(self, why):
         if self.pack_stop is None:
             self.pack_stop = why
-            self.warnings.append("pack stopped: " + why)
+            self.warnings.append("pack stopped: " + why)  # the status line says STOPPED: why
+            del self.warnings[:-MAX_WARNINGS]
         for link in self.links:
             self._cmd += 1
             self._send(link, self.tx.command(link.id, self._cmd, wire.STOP))
@@ -230,7 +321,7 @@ class Relay:
             try:
                 self.sock.sendto(data, link.addr)
             except OSError as e:
-                self.warnings.append("robot %d: send to %s:%d failed: %s" % (link.id, link.addr[0], link.addr[1], e))
+                self.warn("robot %d: send to %s:%d failed: %s" % (link.id, link.addr[0], link.addr[1], e))
         if self.recorder is not None:
             self.recorder.packet(link.id, data)
 
@@ -263,7 +354,8 @@ class Relay:
     # ---- health ---------------------------------------------------------------------------
     def status(self, window_s=1.0):
         """Per-robot packet rate and telemetry age, mocap rate and latency; with warnings
-        (like Crazyswarm2) when a rate is below its bound."""
+        (like Crazyswarm2) when a rate is below its bound, for each configured body the mocap
+        does not stream, and what happened since the last status (stops, send failures)."""
         now = self.now()
         cut = now - window_s
         self.frame_times = [t for t in self.frame_times if t >= cut]
@@ -276,6 +368,12 @@ class Relay:
         if self.route is not None:
             out["route"] = {"length_m": self.route.length_m, "round": self.route.routed, "plans": self.plans,
                             "aim": [self.state.goal_x, self.state.goal_y]}
+        out["warnings"] += list(self.missing.values())
+        shown = set(self.missing.values())
+        for text, n in self._news.items():
+            if not any(m in text for m in shown):  # a stop for a missing body: said above
+                out["warnings"].append(text if n == 1 else "%s (%d times)" % (text, n))
+        self._news = {}
         if self.frames and mocap_hz < self.cfg.min_mocap_hz:
             out["warnings"].append("mocap rate %.0f Hz is below %.0f Hz" % (mocap_hz, self.cfg.min_mocap_hz))
         for link in self.links:
@@ -311,12 +409,13 @@ def status_line(s):
         parts.append("route %.1f m round %d (plan %d)" % (r["length_m"], r["round"], r["plans"]))
     for r in s["robots"]:
         age = "-" if r["telemetry_age_s"] is None else "%.1fs" % r["telemetry_age_s"]
-        parts.append("r%d %2.0fHz tel %s" % (r["id"], r["packet_hz"], age))
+        parts.append("r%d %2.0fHz tel %s%s" % (r["id"], r["packet_hz"], age, " stopped" if r.get("stopped_for") else ""))
     line = " | ".join(parts)
     if s["pack_stop"]:
         line += " | STOPPED: " + s["pack_stop"]
     for w in s["warnings"]:
-        line += " | WARNING: " + w
+        if w != s["pack_stop"]:  # a missing load body is the stop's reason: said once
+            line += " | WARNING: " + w
     return line
 
 
@@ -334,10 +433,13 @@ def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_
     KeyboardInterrupt) or when a finite source says it has `finished`; stops every robot on exit."""
     t_end = None if duration_s is None else relay.now() + duration_s
     next_status = relay.now() + status_every_s
+    body_names = getattr(source, "body_names", None)  # the bodies the system defines, if it says
     try:
         while t_end is None or relay.now() < t_end:
             snap = source.poll(max_poll_s)
             if snap is not None:
+                if body_names is not None:
+                    relay.set_streamed(body_names())
                 relay.on_snapshot(snap)
             elif getattr(source, "finished", False):  # a finite source (a replay) has ended
                 break

@@ -21,21 +21,27 @@ asked for. ``finished`` turns True after the last frame; host.relay.run then end
 ``pack replay FILE.mcap``:
   --through relay --config PACK.toml   the recorded frames through a fresh Relay (the key from
       the config: it is never recorded); packets go nowhere unless --send; each frame's packets
-      are compared with the recorded ones (decoded fields, robot and type; seq may differ).
+      are compared with the recorded ones (decoded fields, robot and type; seq may differ). The
+      relay runs in the recorded mode (a `pack relay --offboard` session replays offboard).
   --through sim [--config PACK.toml]   re-simulates from the first fully tracked frame (the
       recorded agents, headings and obstacles; the load solved on the assembly branch nearest
       the recorded nodes) with the simulator and the config's controller, and compares the
       recorded tilt, node heights and agent paths with the simulated ones. The config defaults
       to the one stored in the recording.
 
-A recording cut short (the relay killed before close) replays up to its last complete chunk.
+A recording cut short (the relay killed before close) replays up to its last complete chunk;
+through the relay, the packets of the frames it holds are compared (but the last frame's, which
+may lie past the cut), and the output says where it ends. A corrupt file is an error naming the
+record and its byte offset (`FILE: corrupt MCAP (chunk at byte N: decompression failed)`).
 """
 
 import dataclasses
 import json
 import math
+import os
 import pathlib
 import socket
+import sys
 import time
 
 from host.mocap import MocapError, MocapSource, RigidBody, Snapshot, register_source
@@ -45,6 +51,7 @@ __all__ = ["ReplaySource", "ReplayError", "iter_frames", "read_packets", "record
            "replay_through_sim", "do_replay", "add_replay", "TIMEBASES"]
 
 TIMEBASES = ("live", "recording")
+MAGIC = b"\x89MCAP0\r\n"
 MAX_POLL_STEPS = 100000  # a poll sleeps at most this many times (bounded loop)
 
 
@@ -59,9 +66,9 @@ def _open(path):
         f = open(p, "rb")
     except OSError as e:
         raise ReplayError("cannot read %s: %s" % (p, e.strerror)) from None
-    head = f.read(8)
+    head = f.read(len(MAGIC))
     f.seek(0)
-    if head != b"\x89MCAP0\r\n":
+    if head != MAGIC:
         f.close()
         raise ReplayError("%s is not an MCAP file" % p)
     return f
@@ -75,26 +82,70 @@ def _reader_class():
     return NonSeekingReader
 
 
+def _records(f, path, info):
+    """The records of an open MCAP file in file order, chunks opened; a file cut short ends the
+    iteration with info["truncated_at"] (the byte where the incomplete record starts), a
+    corrupt one raises ReplayError naming the record and its byte offset."""
+    _reader_class()
+    from mcap.exceptions import EndOfFile  # noqa: PLC0415
+    from mcap.records import Chunk  # noqa: PLC0415
+    from mcap.stream_reader import StreamReader, breakup_chunk  # noqa: PLC0415
+    size = os.fstat(f.fileno()).st_size
+    records = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30).records
+    pos = len(MAGIC)  # where the next record starts
+
+    def cut_short():
+        info["truncated_at"] = pos
+        info["truncated"] = ("the recording ends early at byte %d (truncated; complete up to byte %d)"
+                             % (size, pos))
+
+    while True:
+        try:
+            rec = next(records)
+        except StopIteration:
+            return
+        except EndOfFile:
+            cut_short()
+            return
+        except Exception as e:  # noqa: BLE001  a record that does not parse
+            if f.tell() >= size:  # it ran into the end of the file: cut short
+                cut_short()
+                return
+            raise ReplayError("%s: corrupt MCAP (record at byte %d: %s)"
+                              % (path, pos, str(e).splitlines()[0] if str(e) else type(e).__name__)) from None
+        if isinstance(rec, Chunk):
+            try:
+                inner = breakup_chunk(rec, validate_crc=True)
+            except Exception as e:  # noqa: BLE001  zstd/lz4 errors, a CRC mismatch
+                if f.tell() >= size:
+                    cut_short()
+                    return
+                what = "CRC mismatch" if "crc" in type(e).__name__.lower() else "decompression failed"
+                raise ReplayError("%s: corrupt MCAP (chunk at byte %d: %s)" % (path, pos, what)) from None
+            yield from inner
+        else:
+            yield rec
+        pos = f.tell()
+
+
 def _iter(path, topics, info=None):
-    """(topic, message dict) in file order; a truncated tail ends the iteration (info["truncated"])."""
-    NonSeekingReader = _reader_class()
+    """(topic, message dict) in file order. A truncated tail ends the iteration (info["truncated"],
+    info["truncated_at"]); a corrupt record raises ReplayError("FILE: corrupt MCAP (...)")."""
+    from mcap.records import Channel, Message  # noqa: PLC0415
+    info = {} if info is None else info
     f = _open(path)
+    channels = {}
     try:
-        reader = NonSeekingReader(f)
-        it = reader.iter_messages(topics=topics, log_time_order=False)
-        while True:
-            try:
-                _schema, channel, message = next(it)
-            except StopIteration:
-                return
-            except Exception as e:  # a cut-short file: keep what was complete
-                if info is not None:
-                    info["truncated"] = "%s: %s" % (type(e).__name__, e)
-                return
-            try:
-                yield channel.topic, json.loads(message.data)
-            except ValueError:
-                if info is not None:
+        for rec in _records(f, path, info):
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                topic = channels.get(rec.channel_id)
+                if topic is None or (topics is not None and topic not in topics):
+                    continue
+                try:
+                    yield topic, json.loads(rec.data)
+                except ValueError:
                     info["bad_messages"] = info.get("bad_messages", 0) + 1
     finally:
         f.close()
@@ -187,6 +238,8 @@ class ReplaySource(MocapSource):
 
     def open(self):
         self.close()
+        self._next = None
+        self.info = {}
         try:
             self._it = iter_frames(self.path, self.info)
             self._advance()
@@ -194,7 +247,7 @@ class ReplaySource(MocapSource):
             raise MocapError("replay: %s" % e) from None
         if self._next is None:
             raise MocapError("replay: %s has no /mocap/frame messages%s"
-                             % (self.path, " (%s)" % self.info["truncated"] if "truncated" in self.info else ""))
+                             % (self.path, ": %s" % self.info["truncated"] if "truncated" in self.info else ""))
         self._r0 = self._vnow = self._next[0]
         self._w0 = None
         self.finished = False
@@ -204,6 +257,12 @@ class ReplaySource(MocapSource):
         try:
             _rec, snap = next(self._it)
         except StopIteration:
+            self._next = None
+            return
+        except ReplayError as e:
+            if self._next is None:  # nothing read yet: open() says so
+                raise
+            self.info["corrupt"] = str(e)  # the frames before it were replayed
             self._next = None
             return
         t = _rec.get("handled_s")  # the relay's clock as it handled the frame, if recorded
@@ -367,34 +426,70 @@ def _config_diff(cfg, path):
     return sorted(k for k in set(rec) | set(now) if k not in skip and rec.get(k) != now.get(k))
 
 
+def recorded_mode(path, packets=None):
+    """The mode the recorded relay ran in: from the recorded config, else from its packets
+    (velocities: offboard, measurements: onboard); None if neither says."""
+    rec = recorded_config(path)
+    if rec and rec.get("mode") in ("onboard", "offboard"):
+        return rec["mode"]
+    types = {p.get("type") for group in (packets or {}).values() for p in group}
+    if "velocity" in types and "measurement" not in types:
+        return "offboard"
+    if "measurement" in types and "velocity" not in types:
+        return "onboard"
+    return None
+
+
 def replay_through_relay(path, cfg, key, speed=0.0, sock=None, recorder=None, print_fn=None):
     """Feed the recording through a fresh Relay(cfg, key) on the recording's clock; returns a
-    summary with the packet comparison. sock None: packets go nowhere (robot addresses are not
-    resolved); recorder: also record the replayed session there."""
+    summary with the packet comparison. The relay runs in the mode the recording was made in
+    (a session of `pack relay --offboard` replays offboard whatever the config says; summary
+    "mode_from_recording"). sock None: packets go nowhere (robot addresses are not resolved);
+    recorder: also record the replayed session there. A recording cut short is compared over the
+    frames it holds but its last (whose packets may lie past the cut): summary "truncated",
+    "compared_frames"."""
     from host import relay as rl  # noqa: PLC0415
+    info = {}
+    recorded = read_packets(path, info)  # first: a corrupt file is an error before anything runs
+    mode = recorded_mode(path, recorded)
+    mode_note = None
+    if mode is not None and mode != cfg.mode:
+        index = getattr(cfg, "robot_index", {})
+        cfg = dataclasses.replace(cfg, mode=mode)
+        cfg.robot_index = index
+        mode_note = mode
     src = ReplaySource(path, speed=speed, timebase="recording")
     log = PacketLog(also=recorder)
     resolve = (lambda h: h) if sock is None else socket.gethostbyname
     r = rl.Relay(cfg, key, sock=sock, now=src.now, resolve=resolve, recorder=log)
     if recorder is not None and hasattr(recorder, "attach"):
         recorder.attach(r)
-    src.open()
+    try:
+        src.open()
+    except MocapError as e:
+        raise ReplayError(str(e).removeprefix("replay: ")) from None
     wall = time.monotonic()
     try:
         rl.run(r, src, duration_s=None, print_fn=print_fn or (lambda line: None))
     finally:
         src.close()
     wall = time.monotonic() - wall
-    info = {}
-    recorded = read_packets(path, info)
-    out = {"recording": str(path), "through": "relay", "speed": speed, "frames": log.frames,
+    if "corrupt" in src.info:
+        raise ReplayError(src.info["corrupt"])
+    out = {"recording": str(path), "through": "relay", "speed": speed, "mode": cfg.mode,
+           "mode_from_recording": mode_note, "frames": log.frames,
            "recorded_frames": src.stats()["frames"], "superseded": src.stats()["superseded"],
            "packets": sum(len(g) for g in log.groups.values()),
            "recorded_packets": sum(len(g) for g in recorded.values()), "wall_s": wall,
            "warnings": r.warnings[:20], "config_differs_in": _config_diff(cfg, path)}
+    replayed = log.groups
     if "truncated" in info or "truncated" in src.info:
         out["truncated"] = info.get("truncated") or src.info.get("truncated")
-    out["compare"] = compare_packets(recorded, log.groups)
+        k = src.stats()["frames"] - 1  # the last frame's packets may lie past the cut
+        recorded = {seq: g for seq, g in recorded.items() if seq <= k}
+        replayed = {seq: g for seq, g in replayed.items() if seq <= k}
+        out["compared_frames"] = max(k, 0)
+    out["compare"] = compare_packets(recorded, replayed)
     return out
 
 
@@ -443,7 +538,8 @@ def replay_through_sim(path, cfg=None, every_s=1.0):
                      [(st.nx[j], st.ny[j], st.nz[j]) for j in range(3)],
                      est.tilt_deg if load_ok else None, list(st.discs), ok))
     if len(recs) < 2:
-        raise ReplayError("%s: fewer than 2 frames with every agent and the load tracked" % path)
+        raise ReplayError("%s: fewer than 2 frames with every agent and the load tracked%s"
+                          % (path, " (%s)" % info["truncated"] if "truncated" in info else ""))
     t0 = recs[0][0]
     span = recs[-1][0] - t0
     if not span > 0:
@@ -517,14 +613,36 @@ def _fmt_s(v):
     return "never" if v is None else "%.2f s" % v
 
 
+def _check_out_path(flag, path):
+    """An output file's folder must exist (nothing is created outside what the user made)."""
+    if path is None:
+        return
+    parent = pathlib.Path(path).absolute().parent
+    if not parent.is_dir():
+        raise ReplayError("%s %s: no folder %s (make it first)" % (flag, path, parent))
+
+
 def do_replay(args):
     from host import packconfig  # noqa: PLC0415
     from host.cli import PackError  # noqa: PLC0415
     from host.recording import Recorder, RecordingError  # noqa: PLC0415
     if args.speed < 0 or not math.isfinite(args.speed):
         raise PackError("--speed must be >= 0 (0: as fast as possible), got %g" % args.speed)
+    if not (args.every_s > 0 and math.isfinite(args.every_s)):
+        raise PackError("--every-s must be a number > 0, got %g" % args.every_s)
+    if args.through == "sim":
+        relay_only = [f for f, on in (("--check", args.check), ("--send", args.send), ("--record", args.record))
+                      if on]
+        if relay_only:
+            raise PackError("%s: only with --through relay (it compares the replayed packets with the recorded "
+                            "ones; --through sim re-simulates and reports the differences)" % ", ".join(relay_only))
     if not pathlib.Path(args.file).is_file():
         raise PackError("no recording at %s" % args.file)
+    try:
+        _check_out_path("--json", args.json)
+        _check_out_path("--record", args.record)
+    except ReplayError as e:
+        raise PackError(str(e)) from None
     cfg = None
     try:
         if args.config:
@@ -553,7 +671,7 @@ def do_replay(args):
               % (_fmt_s(summary["settle_rec_s"]), _fmt_s(summary["settle_sim_s"]), summary["max_tilt_diff_deg"],
                  1000 * summary["max_node_z_diff_m"], 1000 * summary["max_agent_dev_m"]))
         if "truncated" in summary:
-            print("  note: the recording is cut short (%s)" % summary["truncated"])
+            print("  note: %s: compared the first %d frames" % (summary["truncated"], summary["frames"]))
         summary["rows"] = rows
     else:
         if cfg is None:
@@ -569,7 +687,7 @@ def do_replay(args):
             summary = replay_through_relay(args.file, cfg, key, speed=args.speed, sock=sock, recorder=rec,
                                            print_fn=None if args.quiet else print)
         except (ReplayError, MocapError, RecordingError) as e:
-            raise PackError(str(e)) from None
+            raise PackError(str(e).removeprefix("replay: ")) from None
         except OSError as e:
             raise PackError("cannot send to the robots: %s" % e) from None
         finally:
@@ -579,23 +697,29 @@ def do_replay(args):
                 try:
                     rec.close()
                 except RecordingError as e:
-                    print("pack: replay: %s" % e)
+                    print("pack: replay: --record: %s" % e, file=sys.stderr)
         c = summary["compare"]
         print("%s through the relay (%s mode, speed %g%s): %d frames, %d packets (recorded %d): "
               "%d identical, %d different, %d missing, %d extra"
-              % (args.file, cfg.mode, args.speed, ", sent to the robots" if args.send else ", not sent",
+              % (args.file, summary["mode"], args.speed, ", sent to the robots" if args.send else ", not sent",
                  summary["frames"], summary["packets"], summary["recorded_packets"], c["identical"],
                  c["different"], c["missing"], c["extra"]))
         for e in c["examples"]:
             print("  " + e)
+        if summary["mode_from_recording"]:
+            print("  note: the recording was made in %s mode (pack relay%s): replayed %s, not as the config's %s"
+                  % (summary["mode"], " --offboard" if summary["mode"] == "offboard" else "", summary["mode"],
+                     cfg.mode))
         if summary["config_differs_in"]:
             print("  note: the config differs from the recorded one in: " + ", ".join(summary["config_differs_in"]))
         if "truncated" in summary:
-            print("  note: the recording is cut short (%s)" % summary["truncated"])
+            print("  note: %s: compared the first %d frames" % (summary["truncated"], summary["compared_frames"]))
     if args.json:
         p = pathlib.Path(args.json)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        try:
+            p.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        except OSError as e:
+            raise PackError("--json %s: cannot write (%s)" % (p, e.strerror)) from None
         print("wrote %s" % p)
     if args.through == "relay" and args.check and not summary["compare"]["equal"]:
         return 2
@@ -616,7 +740,8 @@ def add_replay(p):
     p.add_argument("--send", action="store_true", help="--through relay: really send to the robots' addresses")
     p.add_argument("--bind", default="0.0.0.0", help="with --send: local address to send from")
     p.add_argument("--record", help="--through relay: record the replayed session to this MCAP file")
-    p.add_argument("--check", action="store_true", help="--through relay: exit 2 if any packet differs")
+    p.add_argument("--check", action="store_true", help="--through relay: exit 2 if any packet differs "
+                   "(of a recording cut short: of the frames it holds)")
     p.add_argument("--every-s", type=float, default=1.0, help="--through sim: a table row every this many seconds")
     p.add_argument("--quiet", action="store_true", help="no status lines")
     p.add_argument("--json", help="also write the summary here")

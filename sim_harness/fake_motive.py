@@ -102,8 +102,13 @@ class FakeMotive:
                  client_timeout_s=10.0, max_duration_s=3600.0, first_frame_number=1,
                  stream=True):
         self.version = nn.natnet_version(version)
-        if not rate_hz > 0:
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError("rate_hz must be positive, got %r" % (rate_hz,))
+        for name, port in (("command_port", command_port), ("data_port", data_port)):
+            if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+                raise ValueError("%s must be a UDP port 0..65535, got %r" % (name, port))
+        if multicast:
+            _multicast(multicast_group)  # ValueError for a group outside 224.0.0.0/4
         self.bodies_fn = bodies_fn
         self.rate_hz = float(rate_hz)
         self.multicast = bool(multicast)
@@ -423,18 +428,74 @@ def demo_bodies(t: float, n: int = 3):
     return out
 
 
+def _positive(text, hi=1e7):
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and 0 < v <= hi):
+        raise ValueError("must be a number in (0, %g]" % hi)
+    return v
+
+
+def _rate(text):
+    return _positive(text, 10000)
+
+
+def _port(text):
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 0 <= v <= 65535:
+        raise ValueError("must be a UDP port 0..65535 (0: any free one)")
+    return v
+
+
+def _ipv4(text):
+    from host.packconfig import host_problem  # noqa: PLC0415
+    if host_problem(text) or not all(c.isdigit() or c == "." for c in text):
+        raise ValueError("must be an IPv4 address (four numbers 0..255)")
+    return text
+
+
+def _multicast(text):
+    from host.packconfig import is_multicast  # noqa: PLC0415
+    if not (isinstance(text, str) and is_multicast(text)):
+        raise ValueError("must be a multicast IPv4 address (224.0.0.0 to 239.255.255.255)")
+    return text
+
+
+def _checked(convert):
+    """An argparse action that converts with `convert` and, for a bad value, ends the program
+    with one line `pack: fake-motive: --flag: problem, got 'value'` and exit status 1."""
+    class Checked(argparse.Action):
+        def __call__(self, parser, namespace, values, option_string=None):
+            try:
+                setattr(namespace, self.dest, convert(values))
+            except ValueError as e:
+                parser.exit(1, "%s: %s: %s, got %r\n" % (parser.prog.replace(" ", ": ", 1), option_string,
+                                                          e, values))
+    return Checked
+
+
 def add_server_arguments(p):
-    """The server's command-line options (shared by `pack fake-motive`)."""
+    """The server's command-line options (shared by `pack fake-motive`); a bad value is one line
+    naming the option, exit status 1."""
     p.add_argument("--natnet", default="4.1", help="NatNet version to speak: 3.0, 3.1, 4.0, 4.1 or 4.2")
-    p.add_argument("--rate-hz", type=float, default=120.0)
+    p.add_argument("--rate-hz", action=_checked(_rate), default=120.0,
+                   help="frames per second, in (0, 10000] (default 120)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--multicast", dest="multicast", action="store_true", default=True)
     mode.add_argument("--unicast", dest="multicast", action="store_false")
-    p.add_argument("--command-port", type=int, default=DEFAULT_COMMAND_PORT)
-    p.add_argument("--data-port", type=int, default=DEFAULT_DATA_PORT)
-    p.add_argument("--interface", default="127.0.0.1", help="local IP to serve on (and multicast from)")
-    p.add_argument("--multicast-group", default=DEFAULT_MULTICAST_GROUP)
-    p.add_argument("--duration-s", type=float, default=600.0, help="stop after this long")
+    p.add_argument("--command-port", action=_checked(_port), default=DEFAULT_COMMAND_PORT,
+                   help="UDP port for commands (default 1510; 0: any free one)")
+    p.add_argument("--data-port", action=_checked(_port), default=DEFAULT_DATA_PORT,
+                   help="UDP port frames are sent from and to (default 1511; 0: any free one)")
+    p.add_argument("--interface", action=_checked(_ipv4), default="127.0.0.1",
+                   help="local IP to serve on (and multicast from)")
+    p.add_argument("--multicast-group", action=_checked(_multicast), default=DEFAULT_MULTICAST_GROUP)
+    p.add_argument("--duration-s", action=_checked(_positive), default=600.0, help="stop after this long")
 
 
 def main(argv=None) -> int:

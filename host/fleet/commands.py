@@ -43,10 +43,15 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
         name, len(robots), "" if len(robots) == 1 else "s",
         " and broadcast %s:%d" % broadcast if broadcast else ""))
     bad = []
+    unsent = {}  # id -> why nothing could be sent to it
     for rid in sorted(acks):
         a = acks[rid]
         where = "%s:%d" % robots[rid] if rid in robots else "(broadcast only)"
-        if a.result is None:
+        if a.result is None and a.error and not a.sends:
+            state = "NOT SENT: %s" % a.error
+            bad.append(rid)
+            unsent[rid] = a.error
+        elif a.result is None:
             state = "NO ACK after %d sends" % a.sends
             bad.append(rid)
         else:
@@ -58,6 +63,9 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     for rid in missing:
         out("  robot %d  no address known: NOT SENT%s" % (
             rid, " (and no answer to the broadcast)" if broadcast else ""))
+    if ln.broadcast_error:
+        out("  broadcast %s:%d  NOT SENT: %s" % (broadcast + (ln.broadcast_error,)))
+    reasons = ["robot %d: %s" % (rid, unsent[rid]) for rid in sorted(unsent)]
     if name == "estop":
         late = [r for r in acks if acks[r].result is not None and acks[r].ms > ESTOP_WITHIN_MS]
         ok = [r for r in acks if acks[r].result is not None and acks[r].ms <= ESTOP_WITHIN_MS]
@@ -68,12 +76,15 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
             out("acknowledged late: %s" % " ".join(
                 "%d (%.0f ms)" % (r, acks[r].ms) for r in sorted(late)))
         if bad or missing:
-            raise FleetError("robot%s %s did not acknowledge: stop %s by hand (power switch)"
-                             % ("" if len(bad + missing) == 1 else "s",
-                                " ".join(map(str, sorted(bad + missing))),
-                                "it" if len(bad + missing) == 1 else "them"))
+            raise FleetError(reasons + ["robot%s %s did not acknowledge: stop %s by hand (power switch)"
+                                        % ("" if len(bad + missing) == 1 else "s",
+                                           " ".join(map(str, sorted(bad + missing))),
+                                           "it" if len(bad + missing) == 1 else "them")])
     elif bad:
-        raise FleetError("no acknowledgement from robot %s" % " ".join(map(str, bad)),
+        silent = [rid for rid in bad if rid not in unsent]
+        if not silent:
+            raise FleetError(reasons, hint="fix the address in the pack file, or run `pack discover`")
+        raise FleetError(reasons + ["no acknowledgement from robot %s" % " ".join(map(str, silent))],
                          hint="is it on and on the network? `pack discover`")
     elif missing:
         raise FleetError("not sent to robot %s: no address known" % " ".join(map(str, missing)),

@@ -13,15 +13,24 @@ import hashlib
 import pathlib
 import time
 
-from host.fleet import firmware, home, mpy, provision
+from host.fleet import firmware, home, mpy, packfile, provision
 from host.fleet.board import Board
 from host.fleet.errors import FleetError
+from shared_algo.params import N_AGENTS
 
 SELFTEST = pathlib.Path(__file__).with_name("board_selftest.py")
 
 
 def robot_files(rid):
     """(config.json bytes, key.hex bytes, wifi password) of robot rid, from the pack home."""
+    provisioned = home.home() / "pack.toml"
+    if provisioned.exists():  # a robot not in the provisioned pack has no config of now
+        pack = packfile.load(provisioned)
+        if rid not in pack.ids():
+            raise FleetError("no robot %d in the provisioned pack %s (robots %s)" % (
+                rid, provisioned, " ".join(map(str, pack.ids()))),
+                hint="add a [[robot]] with id = %d to the pack file and run `pack provision --pack "
+                "pack.toml` again" % rid)
     d = provision.robot_dir(rid)
     cfg, key = d / "config.json", d / "key.hex"
     for p in (cfg, key):
@@ -122,12 +131,14 @@ def deploy_one(port, rid, use_mpy=False, march=None, resume=False, timeout_s=10.
             if use_mpy else "", time.monotonic() - t0))
         r = selftest(b, secret)
         bad = verify(r, rid, key, secret)
+        params = r.get("params") or {}
         out("  self-test: %s, MicroPython %s, firmware %s, wire v%s; config %s (id %s, udp port "
-            "%s, %s %s/%s, wifi %r); key id %s; motors %s; free heap %s bytes" % (
+            "%s, %s %s/%s%s, wifi %r); key id %s; motors %s; free heap %s bytes" % (
                 r["platform"], r["micropython"], r.get("fw", "?"), r.get("wire", "?"),
                 "BAD" if r["errors"] else "ok", r.get("id"), r.get("port"), r.get("mode"),
-                r.get("controller"), r.get("preset"), r.get("wifi_ssid"), r.get("key_id", "?"),
-                r.get("motors", "?"), r["free"]))
+                r.get("controller"), r.get("preset"),
+                "".join(" %s=%g" % (k, params[k]) for k in sorted(params)),
+                r.get("wifi_ssid"), r.get("key_id", "?"), r.get("motors", "?"), r["free"]))
         if r.get("nomain"):
             out("  note: /nomain is on the board: the app will not start (mpremote rm :nomain)")
         if bad:
@@ -145,8 +156,8 @@ def deploy_one(port, rid, use_mpy=False, march=None, resume=False, timeout_s=10.
 def add_deploy(p):
     p.add_argument("--port", action="append", required=True,
                    help="serial port or pyserial URL (socket://host:port); repeat for more boards")
-    p.add_argument("--robot-id", action="append", type=int, required=True,
-                   help="robot id for the --port at the same position; repeat")
+    p.add_argument("--robot-id", action="append", type=robot_id, required=True,
+                   help="robot id (0..5) for the --port at the same position; repeat")
     p.add_argument("--mpy", action="store_true",
                    help="compile the modules with mpy-cross (less heap on the board)")
     p.add_argument("--march", help="mpy-cross -march (default: the board's own, e.g. xtensawin)")
@@ -155,6 +166,18 @@ def add_deploy(p):
                    "restarted")
     p.add_argument("--timeout-s", type=float, default=10.0,
                    help="how long to try to get into the raw REPL (default 10)")
+
+
+def robot_id(text):
+    """A robot id of the pack, 0..5 (argparse type)."""
+    import argparse
+    try:
+        v = int(text)
+    except ValueError:
+        v = None
+    if v is None or not 0 <= v < N_AGENTS:
+        raise argparse.ArgumentTypeError("a robot id is 0..%d, got %r" % (N_AGENTS - 1, text))
+    return v
 
 
 def do_deploy(args):

@@ -29,15 +29,26 @@ def _now_ms():
 
 
 class Ack:
-    __slots__ = ("result", "ms", "sends")
+    __slots__ = ("result", "ms", "sends", "error")
 
     def __init__(self):
         self.result = None  # wire.RESULT_NAMES entry, None: no ack
         self.ms = None  # from the first packet sent in this call to the ack [ms]
-        self.sends = 0
+        self.sends = 0  # packets that left this host
+        self.error = None  # why none could be sent (the address does not resolve, no route ...)
 
     def __repr__(self):
-        return "Ack(%r, %s ms, %d sends)" % (self.result, self.ms, self.sends)
+        return "Ack(%r, %s ms, %d sends%s)" % (self.result, self.ms, self.sends,
+                                               ", error %r" % self.error if self.error else "")
+
+
+def resolve(addr):
+    """(host, port) -> (IPv4 address, port) for sendto; raises OSError naming the host."""
+    host, port = addr
+    try:
+        return socket.gethostbyname(host), port
+    except (OSError, UnicodeError) as e:
+        raise OSError("cannot resolve %r (%s)" % (host, getattr(e, "strerror", None) or e)) from None
 
 
 class Link:
@@ -51,6 +62,7 @@ class Link:
         self.rx = wire.Receiver(key, TOOL)
         self.tel = {}  # robot id -> (monotonic time received, telemetry dict)
         self._cmd = (time.time_ns() // 1000000) & 0xFFFF
+        self.broadcast_error = None  # why the last command's broadcast could not be sent
 
     def __enter__(self):
         return self
@@ -91,6 +103,19 @@ class Link:
         only listened for (its answer to the broadcast)."""
         cmd = self._next_cmd()
         acks = {rid: Ack() for rid in robots}
+        to = {}  # id -> resolved address; a robot whose address does not resolve is not sent to
+        for rid, addr in robots.items():
+            if addr is not None:
+                try:
+                    to[rid] = resolve(addr)
+                except OSError as e:
+                    acks[rid].error = str(e)
+        self.broadcast_error = None
+        if broadcast:
+            try:
+                broadcast = resolve(broadcast)
+            except OSError as e:
+                self.broadcast_error, broadcast = str(e), None
         t0 = time.perf_counter()
         t_end = t0 + deadline_s
         next_send = t0
@@ -101,11 +126,16 @@ class Link:
                 return acks
             if now >= next_send:
                 for rid in waiting:
-                    if robots[rid] is not None:
-                        self._send(self.tx.command(rid, cmd, op, arg), robots[rid])
-                        acks[rid].sends += 1
+                    if rid in to:
+                        err = self._send(self.tx.command(rid, cmd, op, arg), to[rid])
+                        if err is None:
+                            acks[rid].sends += 1
+                        elif not acks[rid].sends:
+                            acks[rid].error = "cannot send to %s:%d (%s)" % (to[rid] + (err,))
                 if broadcast:
-                    self._send(self.tx.command(wire.BROADCAST, cmd, op, arg), broadcast)
+                    err = self._send(self.tx.command(wire.BROADCAST, cmd, op, arg), broadcast)
+                    if err is not None:
+                        self.broadcast_error = "cannot send to %s:%d (%s)" % (broadcast + (err,))
                 next_send = now + resend_s
             got = self._recv(min(next_send, t_end) - time.perf_counter())
             if got and got[0] == wire.ACK and got[1][0] == cmd and got[2] in acks:
@@ -115,11 +145,13 @@ class Link:
                     a.ms = (time.perf_counter() - t0) * 1000.0
 
     def _send(self, pkt, addr):
+        """Send one packet; -> None, or why it could not leave (no route ...): the caller says so."""
         self._sent += 1
         try:
             self.sock.sendto(pkt, addr)
-        except OSError:
-            pass  # no route, or a bad address: it shows as no ack
+        except OSError as e:
+            return e.strerror or str(e)
+        return None
 
     def telemetry(self, rids, wait_s):
         """Wait up to wait_s for a telemetry packet from each robot in rids; -> {id: (age_s,

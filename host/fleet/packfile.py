@@ -12,7 +12,7 @@
 
     [[robot]]                           # one per robot
     id = 0                              # 0..5: hostname pack-0
-    address = "192.168.4.10"            # optional host[:port]; else `pack discover` finds it
+    address = "192.168.4.10"            # optional host[:port] (IPv4 or hostname); else `pack discover`
     wheel_offset_rad = 0.0              # any config.json field (firmware/README.md) but the
                                         # secrets and key_file
 
@@ -36,15 +36,22 @@ def _robot_fields():
     return sorted(set(firmware.fwconfig().FIELDS) - {"id"} - set(SECRETS) - set(NOT_HERE))
 
 
-def parse_address(text, default_port):
-    """'host' or 'host:port' -> (host, port); raises ValueError."""
+def parse_address(text, default_port, ipv4_only=False):
+    """'host' or 'host:port' -> (host, port); host an IPv4 address (four numbers 0..255) or a
+    hostname (ipv4_only: an address); raises ValueError."""
+    from host.packconfig import host_problem  # noqa: PLC0415
     if type(text) is not str or not text.strip():
         raise ValueError("must be 'host' or 'host:port', got %r" % (text,))
     host, sep, port = text.strip().rpartition(":")
     if not sep:
-        return text.strip(), default_port
-    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        host, port = text.strip(), default_port
+    elif not host or not port.isdigit() or not 1 <= int(port) <= 65535:
         raise ValueError("must be 'host' or 'host:port' with a port 1..65535, got %r" % text)
+    problem = host_problem(host)
+    if problem:
+        raise ValueError(problem)
+    if ipv4_only and not all(c.isdigit() or c == "." for c in host):
+        raise ValueError("must be an IPv4 address (four numbers 0..255), got %r" % host)
     return host, int(port)
 
 
@@ -135,7 +142,7 @@ def load(path):
     if "broadcast" in pack:
         try:
             broadcast = parse_address(pack["broadcast"],
-                                      defaults.get("port", firmware.fwconfig().PORT))
+                                      defaults.get("port", firmware.fwconfig().PORT), ipv4_only=True)
         except ValueError as e:
             errors.append("%s.broadcast: %s" % (where, e))
     out = []

@@ -3,7 +3,8 @@
     pack provision --pack pack.toml [--new-key]
 
 Creates the pack key (32 random bytes, once; --new-key replaces it) and, for every robot of the
-pack file, robots/pack-<id>/config.json + key.hex in the pack home (see host/fleet/home.py),
+pack file, robots/pack-<id>/config.json + key.hex in the pack home (see host/fleet/home.py;
+the folders of robots no longer in the pack file are removed),
 0600 in 0700 folders, refused inside a git work tree. The WiFi SSID comes from the pack file or
 PACK_WIFI_SSID, the password from PACK_WIFI_PASSWORD or a prompt; neither the key nor the
 password is ever printed. Each config is then checked by the firmware's own check
@@ -12,6 +13,7 @@ password is ever printed. Each config is then checked by the firmware's own chec
 import getpass
 import json
 import os
+import re
 import sys
 
 from host.fleet import firmware, home, packfile
@@ -46,6 +48,33 @@ def config_text(cfg):
 
 def robot_dir(rid):
     return home.home() / "robots" / ("pack-%d" % rid)
+
+
+def stale_robot_dirs(ids):
+    """[(id, folder)] of robots/pack-<id> folders in the pack home for ids not in `ids`: left
+    from an earlier provision (their config holds the WiFi password of then)."""
+    root = home.home() / "robots"
+    out = []
+    if root.is_dir():
+        for d in sorted(root.iterdir()):
+            m = re.fullmatch(r"pack-(\d+)", d.name)
+            if m and d.is_dir() and not d.is_symlink() and int(m.group(1)) not in ids:
+                out.append((int(m.group(1)), d))
+    return out
+
+
+def remove_robot_dir(d):
+    """Remove what provision wrote in robot folder d (config.json, key.hex), then the folder if
+    nothing else is in it; -> the names of anything left."""
+    for name in ("config.json", "key.hex"):
+        try:
+            (d / name).unlink()
+        except FileNotFoundError:
+            pass
+    left = sorted(p.name for p in d.iterdir())
+    if not left:
+        d.rmdir()
+    return left
 
 
 def check_all(pack, ssid, password):
@@ -99,6 +128,10 @@ def provision(pack_path, new_key=False, out=print):
         out("robot %d: %s (hostname pack-%d, udp port %d, %s %s/%s%s, pins %s): checked by "
             "firmware/fwconfig.py, ok" % (rid, d / "config.json", rid, got["port"], got["mode"],
                                           got["controller"], got["preset"], params, pins))
+    for rid, d in stale_robot_dirs(pack.ids()):
+        left = remove_robot_dir(d)
+        out("robot %d: not in %s: removed %s%s" % (rid, pack.path, d, " (but kept %s: not made by provision)"
+                                                   % " ".join(left) if left else ""))
     out("pack file kept as %s; next: `pack flash --port PORT --firmware ESP32_GENERIC-*.bin`, "
         "then `pack deploy --port PORT --robot-id N`" % (h / "pack.toml"))
     return pack
