@@ -333,9 +333,10 @@ def do_hil(args):
         ref = runner.run(sc, horizon_s=args.duration_s)
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
     _write_json(args.json, summary)
-    print("%s host-in-the-loop (%s, %s, 6 robots on %s): %s" % (
+    world = "; world: fake Motive, NatNet 4.1 -> the relay" if summary.get("world") == "motive" else ""
+    print("%s host-in-the-loop (%s, %s, 6 robots on %s%s): %s" % (
         sc.name, summary["mode"], summary["clock"],
-        summary["interpreter"].split(",")[0].split("=")[-1].strip("'"),
+        summary["interpreter"].split(",")[0].split("=")[-1].strip("'"), world,
         "SUCCESS" if summary["success"] else "FAILED: " + ", ".join(summary["failures"])))
     print("  below 2 deg after %s s; final tilt %.2f deg; goal error %.3f m" % (
         summary["settle_s"], summary["final_tilt_deg"], summary["goal_error_m"]))

@@ -482,7 +482,8 @@ def _checked(convert):
 def add_server_arguments(p):
     """The server's command-line options (shared by `pack fake-motive`); a bad value is one line
     naming the option, exit status 1."""
-    p.add_argument("--natnet", default="4.1", help="NatNet version to speak: 3.0, 3.1, 4.0, 4.1 or 4.2")
+    p.add_argument("--natnet", default="4.1",
+                   help="NatNet version to speak: 2.5 to 2.11, 3.0, 3.1, 4.0, 4.1 or 4.2 (default 4.1)")
     p.add_argument("--rate-hz", action=_checked(_rate), default=120.0,
                    help="frames per second, in (0, 10000] (default 120)")
     mode = p.add_mutually_exclusive_group()

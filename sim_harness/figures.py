@@ -201,7 +201,7 @@ def do_figures(args):
         n = generate(args.out, trials=args.trials, seed=args.seed, workers=args.workers or None,
                      only=args.only, progress=not args.quiet, log=log)
     except OSError as e:
-        raise PackError("%s: %s" % (args.out, e)) from None
+        raise PackError("%s: cannot write (%s)" % (e.filename or args.out, e.strerror or e)) from None
     if log:
         for line in headline(n):
             print(line)
