@@ -356,6 +356,11 @@ def _replay_source(**options):
     return ReplaySource(**options)
 
 
+def _pcapng_source(**options):
+    from .pcapng_source import PcapngSource  # a Wireshark / tcpdump capture of Motive, see there
+    return PcapngSource(**options)
+
+
 def _sim_source(**options):
     from sim_harness.sim_source import SimSource  # the simulator's bodies, no NatNet in between
     return SimSource(**options)
@@ -365,6 +370,7 @@ SOURCES = {
     "natnet": NatNetSource,
     "motioncapture": MotionCaptureSource,
     "replay": _replay_source,
+    "pcapng": _pcapng_source,
     "sim": _sim_source,
 }
 

@@ -74,14 +74,20 @@ class PackConfig:
             raise PackConfigError("%s: pack.key_file: %s is readable by others (mode %04o): chmod 600 %s"
                                   % (self.path, p, mode, p))
         text = raw.strip()
+        key = None
         if len(text) == 64:
             try:
-                return bytes.fromhex(text.decode("ascii"))
+                key = bytes.fromhex(text.decode("ascii"))
             except (ValueError, UnicodeDecodeError):
                 pass
-        if len(raw) == 32:
-            return raw
-        raise PackConfigError("%s: pack.key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+        if key is None and len(raw) == 32:
+            key = raw
+        if key is None:
+            raise PackConfigError("%s: pack.key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+        if not any(key):  # the wire refuses it: a placeholder, never a key
+            raise PackConfigError("%s: pack.key_file: %s is all zeros, not a key: run `pack provision`"
+                                  % (self.path, p))
+        return key
 
 
 def default_key_file():
@@ -341,10 +347,13 @@ MOCAP_OPTIONS = {  # source -> {option: check}; a source not here takes any opti
                       "max_duration_s": _opt_num(0.001, 10 ** 7), "hostname": _opt_host,
                       "interface_ip": _opt_ipv4, "port_command": _PORT, "*": _opt_scalar},
     "replay": {"path": _opt_str, "speed": _opt_num(0, 1000), "timebase": _opt_choice("live", "recording")},
+    "pcapng": {"path": _opt_str, "speed": _opt_num(0, 1000), "up_axis": _UP_AXIS, "server_ip": _opt_ipv4,
+               "data_port": _PORT, "natnet": _opt_choice("2.5", "2.6", "2.7", "2.8", "2.9", "2.10", "2.11",
+                                                          "3.0", "3.1", "4.0", "4.1", "4.2")},
     "sim": {"scenario": _opt_str, "speed": _opt_num(0, 1000), "controller": _opt_str,
             "seed": _opt_int(0, 2 ** 32 - 1)},
 }
-MOCAP_REQUIRED = {"replay": ("path",)}
+MOCAP_REQUIRED = {"replay": ("path",), "pcapng": ("path",)}
 
 
 def _mocap_section(mc, path):

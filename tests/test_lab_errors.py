@@ -149,6 +149,15 @@ def test_the_default_key_is_the_provisioned_one(tmp_path, monkeypatch):
     assert cfg.key() == key
 
 
+def test_an_all_zero_key_is_refused_naming_the_file(tmp_path):
+    p = cfg_with(tmp_path, "x", "x")
+    (tmp_path / "pack.key").write_text("00" * 32 + "\n")
+    with pytest.raises(packconfig.PackConfigError) as e:
+        packconfig.load(p).key()
+    assert str(e.value) == "%s: pack.key_file: %s is all zeros, not a key: run `pack provision`" % (
+        p, tmp_path / "pack.key")
+
+
 def test_a_key_others_can_read_is_refused(tmp_path):
     import tempfile
     shared = pathlib.Path(tempfile.mkdtemp(prefix="lab-errors-", dir="/tmp"))  # /tmp: others pass through
@@ -198,7 +207,7 @@ def test_a_bad_mocap_option_is_one_line_naming_it(tmp_path, capsys, option, mess
 def test_an_unknown_source_and_a_replay_without_path(tmp_path):
     p = cfg_with(tmp_path, 'source = "natnet"', 'source = "vicon"')
     with pytest.raises(packconfig.PackConfigError, match=r"r.toml: mocap.source: unknown mocap source 'vicon' "
-                       r"\(known: motioncapture, natnet, replay, sim\)"):
+                       r"\(known: motioncapture, natnet, pcapng, replay, sim\)"):
         packconfig.load(p)
     p = cfg_with(tmp_path, 'source = "natnet"\nserver_ip = "127.0.0.1"', 'source = "replay"')
     with pytest.raises(packconfig.PackConfigError, match=r"mocap.path: missing \(source 'replay' needs it\)"):
