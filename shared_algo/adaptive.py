@@ -86,6 +86,8 @@ class TrimController(ToggleController):
 
     name = "trim"
     DEFAULTS = DEFAULTS
+    POSITIVE = ("trim_tau", "trim_gmin", "trim_forget")  # a zero divides by zero or never learns
+    AT_MOST = {"trim_forget": 1.0}  # beyond 1 its sums grow without end
 
     def set_params(self, p):
         ToggleController.set_params(self, p)

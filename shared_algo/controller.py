@@ -5,7 +5,7 @@
 import gc
 import math
 
-from shared_algo.params import controller_params, side_of
+from shared_algo.params import controller_params, declare_limits, side_of
 
 
 class ToggleController:
@@ -18,6 +18,8 @@ class ToggleController:
 
     name = "toggle"
     DEFAULTS = {}  # own parameters beyond params.CONTROLLER_DEFAULTS (none: Eq. 6's are there)
+    POSITIVE = ()  # own parameters that must be > 0 (Eq. 6's: params.POSITIVE)
+    AT_MOST = {}   # own parameters with an upper bound: {name: largest value}
 
     def __init__(self, agent, params):
         self.agent = agent
@@ -175,14 +177,15 @@ class ToggleController:
 # host-in-the-loop, relay, firmware). A value is a class, or "module:Class", imported on first
 # use, so a robot compiles only the controller it runs (and a controller module may import this
 # one). Every class takes (agent, params) and has step(m) -> (vx, vy), reset(), set_params(p),
-# and the attributes name, delta (int, in telemetry) and flips.
-# The wire id of a controller (set_controller) is its index in sorted(CONTROLLERS) (firmware/app.py):
-# a new name must sort after the existing ones, or CONTROLLER_IDS below must become the id table.
+# and the attributes name, delta (int, in telemetry), flips, DEFAULTS, POSITIVE and AT_MOST
+# (docs/CONTROLLERS.md).
 CONTROLLERS = {
     "toggle": ToggleController,                          # the paper, Eq. 6
     "trim": "shared_algo.adaptive:TrimController",       # RLS estimate of own height response
 }
-CONTROLLER_IDS = tuple(sorted(CONTROLLERS))  # wire ids, in the order firmware/app.py uses
+# The wire id of a controller (set_controller, firmware/app.py) is its index here. Append new
+# names; never reorder or remove one: robots in the field use these numbers.
+CONTROLLER_IDS = ("toggle", "trim")
 
 
 def controller_class(name):
@@ -194,10 +197,14 @@ def controller_class(name):
     if isinstance(c, str):
         if c in _LOADED:
             return _LOADED[c]
-        mod, cls = c.split(":")
+        text = c
+        mod, cls = text.split(":")
         gc.collect()  # a robot compiling the module from source needs its heap in one piece
-        _LOADED[c] = getattr(__import__(mod, None, None, (cls,)), cls)
-        return _LOADED[c]
+        c = getattr(__import__(mod, None, None, (cls,)), cls)
+        _LOADED[text] = c
+    # its own parameter limits (POSITIVE, AT_MOST) join params.check_param's, which params_for,
+    # the scenario's and pack files' checks and the robot's set_gains all use
+    declare_limits(getattr(c, "POSITIVE", ()), getattr(c, "AT_MOST", None))
     return c
 
 

@@ -82,8 +82,22 @@ CONTROLLER_DEFAULTS = {
 
 
 # Every controller parameter is a finite number >= 0; these must be above 0 (a zero divides by
-# zero or never lets a robot move) and trim_forget at most 1 (beyond, its sums grow without end).
-POSITIVE = ("v_max", "node_z", "min_clearance", "trim_tau", "trim_gmin", "trim_forget")
+# zero or never lets a robot move). Eq. 6's are here; a controller declares its own in its class
+# (POSITIVE, and AT_MOST for upper bounds, next to its DEFAULTS), and controller.controller_class
+# adds them here when it first hands out the class (declare_limits), so every check below, the
+# scenario's, a pack file's and the robot's, applies them once that controller is known.
+POSITIVE = {"v_max", "node_z", "min_clearance"}
+AT_MOST = {}  # name -> the largest value it may take
+
+
+def declare_limits(positive=(), at_most=None):
+    """Add a controller's parameters that must be > 0 (positive: names) and at most a value
+    (at_most: {name: bound}) to the checks of check_param."""
+    for k in positive:
+        POSITIVE.add(k)
+    if at_most:
+        for k in at_most:
+            AT_MOST[k] = at_most[k]
 
 
 def check_param(k, x):
@@ -96,8 +110,8 @@ def check_param(k, x):
             raise ValueError("%s: must be > 0, got %g" % (k, x))
     elif x < 0.0:
         raise ValueError("%s: must be >= 0, got %g" % (k, x))
-    if k == "trim_forget" and x > 1.0:
-        raise ValueError("%s: must be at most 1, got %g" % (k, x))
+    if k in AT_MOST and x > AT_MOST[k]:
+        raise ValueError("%s: must be at most %g, got %g" % (k, AT_MOST[k], x))
     return x
 
 
@@ -110,7 +124,8 @@ def controller_params(preset=None, extra=None, **overrides):
     """Controller parameters for a preset (node height, footprint) with overrides applied.
     extra: a controller's own parameters and their defaults (controller.parameter_defaults()),
     added to CONTROLLER_DEFAULTS. Unknown names and values check_param refuses raise ValueError
-    naming the field."""
+    naming the field (a controller's own limits apply once controller.controller_class has
+    handed out its class, as params_for and parameter_defaults() do before calling this)."""
     p = dict(CONTROLLER_DEFAULTS)
     if extra:
         for k in extra:

@@ -134,7 +134,9 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
         names = sorted(str(p.relative_to(board)) for p in board.rglob("*") if p.is_file())
         assert names == sorted(["app.mpy", "config.json", "fwconfig.mpy", "hal_unix.mpy",
                                 "key.hex", "main.py"] + ["shared_algo/" + n[:-3] + ".mpy"
-                                                        for n in firmware.SHARED_FILES + ("adaptive.py",)])
+                                                        for n in firmware.SHARED_FILES]
+                               + sorted({c.split(":")[0].replace(".", "/") + ".mpy"  # controllers
+                                         for c in CONTROLLERS.values() if isinstance(c, str)}))
         for bpath, src in firmware.board_files("linux"):
             if bpath == "main.py":
                 assert (board / bpath).read_bytes() == src.read_bytes()

@@ -2,9 +2,10 @@
 
     python tools/bench_micropython.py [--steps 2000]
 
-Times ToggleController.step (a realistic Measurement: below the desired height, goal far,
-three obstacle returns), the `trim` controller's step on the same Measurement, sense() (a full PackState, six agents, two disc obstacles) and, for
-the firmware's budget, Omni.drive (world velocity -> limited wheel speeds) under
+Times the step of every registered controller (shared_algo/controller.py CONTROLLERS, in wire-id
+order: `toggle`, `trim`, then any added; a realistic Measurement: below the desired height, goal
+far, three obstacle returns; its parameters params_for(name, "lab", {})), sense() (a full
+PackState, six agents, two disc obstacles) and, for the firmware's budget, Omni.drive (world velocity -> limited wheel speeds) under
 the MicroPython unix port with the robot's heap (-X heapsize=64K), loading shared_algo as
 mpy-cross bytecode the way `pack deploy --mpy` puts it on a robot (compiling the sources
 needs more heap than running them), and the same code under CPython for comparison. Prints
@@ -39,7 +40,7 @@ _REPEAT = 3  # timed runs per figure; the median is shown
 _BENCH = """
 import gc, math, sys, time
 from shared_algo import params
-from shared_algo.controller import make_controller
+from shared_algo.controller import CONTROLLER_IDS, CONTROLLERS, make_controller, params_for
 from shared_algo.sensing import Measurement, PackState, sense
 
 STEPS = %(steps)d
@@ -81,7 +82,6 @@ def bench(name, fn, arg):
 
 
 p = params.controller_params("lab")
-ctrl = make_controller("toggle", 0, p)
 m = Measurement()
 m.node_dx, m.node_dy = -0.15, 0.26      # node's floor projection, 0.30 m away
 m.node_z = p["node_z"] - 0.04           # 4 cm low: balancing term active
@@ -90,26 +90,31 @@ m.goal_dx, m.goal_dy = 1.2, 0.4         # goal far: full goal term
 for k, (dx, dy) in enumerate(((0.25, 0.05), (0.1, -0.3), (-0.2, -0.2))):
     m.obs_dx[k], m.obs_dy[k] = dx, dy
 m.n_obs = 3
-bench("controller", ctrl.step, m)
 
-# the same step of the `trim` controller (shared_algo/adaptive.py): moving at full speed, so
-# the RLS update, the direction belief and the approach law all run; the clock advances 20 ms a
-# call (the wrapper's own cost is measured alone and subtracted: "trim" is the step itself)
-trim = make_controller("trim", 0, p)
-
-
+# every registered controller's step on it, in wire-id order, each with its own parameters; the
+# clock advances 20 ms a call, as for a robot at 50 Hz (so `trim`'s RLS update, direction belief
+# and approach law all run); the wrapper's own cost is measured alone ("tick") and subtracted,
+# so a controller's figure is its step itself
 def tick(mm):
     mm.t += 0.02
     return mm
 
 
-def trim_step(mm):
-    mm.t += 0.02
-    return trim.step(mm)
-
-
 bench("tick", tick, m)
-bench("trim", trim_step, m)
+names = [n for n in CONTROLLER_IDS if n in CONTROLLERS]
+names += sorted(n for n in CONTROLLERS if n not in names)
+for name in names:
+    m.t = 0.0
+    ctrl = make_controller(name, 0, params_for(name, "lab", {}))
+    step = ctrl.step
+
+    def ctrl_step(mm):
+        mm.t += 0.02
+        return step(mm)
+
+    bench("step:" + name, ctrl_step, m)
+    ctrl = step = ctrl_step = None
+    gc.collect()
 
 g = params.geometry("lab")
 s = PackState()
@@ -189,15 +194,16 @@ def run(cmd, steps, env_var, path=None):
 def table(rows):
     lines = ["%-28s %-11s %8s %11s" % ("interpreter", "what", "us/step", "bytes/step")]
     for interp, results in rows:
-        if "trim" in results and "tick" in results:  # the step alone, without the clock wrapper
-            us, per = results["trim"]
-            tus, tper = results["tick"]
-            results["trim"] = (us - tus, None if per is None or tper is None else per - tper)
-        for what in ("controller", "trim", "sensing", "omni.drive"):
-            if what not in results:
-                continue
-            us, per = results[what]
-            label = "toggle" if what == "controller" else what
+        tus, tper = results.get("tick", (0.0, 0))
+        shown = []
+        for what in results:  # the controllers, as run (wire-id order), each less the wrapper
+            if what.startswith("step:"):
+                us, per = results[what]
+                shown.append((what[5:], us - tus, None if per is None or tper is None else per - tper))
+        for what in ("sensing", "omni.drive"):
+            if what in results:
+                shown.append((what,) + results[what])
+        for label, us, per in shown:
             lines.append("%-28s %-11s %8.1f %11s" % (interp, label, us, "-" if per is None else per))
     return "\n".join(lines)
 
