@@ -69,6 +69,29 @@ WORKERS = integer(0)
 SEED = integer(0)  # random.Random(-n) draws what random.Random(n) does; numpy refuses -n
 
 
+def param(text):
+    """NAME=VALUE: a controller parameter (shared_algo.params.check_param's rules)."""
+    from shared_algo.controller import parameter_defaults
+    from shared_algo.params import CONTROLLER_DEFAULTS, check_param
+    name, eq, value = text.partition("=")
+    name = name.strip()
+    if not eq or not name:
+        raise argparse.ArgumentTypeError("expected NAME=VALUE, got %r" % text)
+    if name not in CONTROLLER_DEFAULTS and name not in parameter_defaults():
+        raise argparse.ArgumentTypeError("unknown controller parameter %r (known: %s)" % (
+            name, " ".join(sorted(set(CONTROLLER_DEFAULTS) | set(parameter_defaults())))))
+    try:
+        return name, check_param(name, value)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def add_param_flag(p):
+    p.add_argument("--param", type=param, action="append", default=[], metavar="NAME=VALUE",
+                   help="a controller parameter over its default, repeatable (e.g. trim_tau=0.08; "
+                   "as a scenario's [controller] table)")
+
+
 def controller(name):
     """A controller the simulator can run."""
     from sim_harness.runner import controller_names
@@ -150,7 +173,7 @@ def do_sim(args):
         msg = str(e)  # a start drawn from a file already names it
         raise PackError(msg if msg.startswith(str(args.scenario)) else "%s: %s" % (where, msg)) from None
     summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
-                   seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
+                   params=dict(sc.gains), seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
     summary["route"] = None if run.route is None else {
         "length_m": run.route.length_m, "round": run.route.routed, "path": run.route.path}
     summary["jacobian_condition"] = record.jacobian_conditions(run)
@@ -208,6 +231,7 @@ def do_montecarlo(args):
     hist = wrote[1]
     sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
                                    controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
+    sc.gains.update(args.param)
     try:
         rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
                                             progress=not args.quiet)
@@ -218,6 +242,7 @@ def do_montecarlo(args):
     except OSError as e:
         raise write_error(e, hist) from None
     rep["histogram"] = str(hist)
+    rep["params"] = dict(args.param)
     _write_json(args.json, rep)
     if args.trials_json:
         _write_json(args.trials_json, results)
@@ -243,6 +268,7 @@ def add_montecarlo(p):
     p.add_argument("--horizon-s", type=DURATION_S, default=15.0, help="time per trial [s], in [0.001, 3600]")
     p.add_argument("--rate-hz", type=RATE_HZ, default=50.0, help="control rate [Hz], in [1, 1000]")
     p.add_argument("--controller", type=controller, default="toggle", help="controller name")
+    add_param_flag(p)
     p.add_argument("--json", default="out/montecarlo.json", help="the report")
     p.add_argument("--hist", help="settle-time histogram PNG (default: next to --json)")
     p.add_argument("--trials-json", help="also write every trial's summary here")
@@ -274,6 +300,8 @@ def do_courses(args):
         out_dir(args.export)
     try:
         return courses.do_courses(args)
+    except BrokenPipeError:  # its output piped into `head`: main() ends quietly
+        raise
     except OSError as e:
         raise write_error(e, args.export) from None
 
@@ -338,8 +366,9 @@ def do_hil(args):
         sc.name, summary["mode"], summary["clock"],
         summary["interpreter"].split(",")[0].split("=")[-1].strip("'"), world,
         "SUCCESS" if summary["success"] else "FAILED: " + ", ".join(summary["failures"])))
-    print("  below 2 deg after %s s; final tilt %.2f deg; goal error %.3f m" % (
-        summary["settle_s"], summary["final_tilt_deg"], summary["goal_error_m"]))
+    print("  below 2 deg after %s; final tilt %.2f deg; goal error %.3f m" % (
+        "never" if summary["settle_s"] is None else "%.2f s" % summary["settle_s"],
+        summary["final_tilt_deg"], summary["goal_error_m"]))
     if summary["clock"] == "realtime":
         print("  real time: %.2f s wall for %.2f s simulated at %g Hz; %d late ticks, worst lag %.1f ms; "
               "telemetry %g Hz" % (summary["wall_s"], summary["horizon_s"], summary["rate_hz"],

@@ -187,10 +187,11 @@ def ratio_ci95(mine, ref, seed):
 
 def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("nominal",), seed=1,
                 workers=None, preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, push_cm=0.0,
-                push_at_s=5.0, progress=True, keep_trials=False):
+                push_at_s=5.0, progress=True, keep_trials=False, params=None):
     """Run the grid noise x loss x placement x controllers, `trials` seeded trials per cell.
-    Returns the report dict (JSON-ready); with keep_trials, report["trials_detail"] holds every
-    trial's summary per cell and controller."""
+    params: controller parameters over the defaults ({"trim_tau": 0.08}), for every controller
+    that takes them. Returns the report dict (JSON-ready); with keep_trials,
+    report["trials_detail"] holds every trial's summary per cell and controller."""
     known = runner.controller_names()
     for c in controllers:
         if c not in known:
@@ -209,6 +210,7 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
                 sc = montecarlo.study_scenario(preset=preset, tilt_deg=tilt_deg, horizon_s=horizon_s,
                                                noise_height_m=nz / 1000.0, loss=ls, seed=seed,
                                                placement=pl)
+                sc.gains.update(params or {})
                 cells.append((nz, ls, pl, sc))
     jobs = [(ci, name, cells[ci][3], seed, k, push_cm, push_at_s)
             for ci in range(len(cells)) for name in controllers for k in range(trials)]
@@ -250,6 +252,7 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
         "noise_mm": list(noise_mm),
         "loss": list(loss),
         "placements": {p: {"spread_deg": PLACEMENTS[p][0], "jitter_deg": PLACEMENTS[p][1]} for p in placements},
+        "params": dict(params or {}),
         "push_cm": push_cm,
         "push_at_s": push_at_s if push_cm > 0.0 else None,
         "tilt_bound_deg": TILT_BOUND_DEG,

@@ -57,7 +57,8 @@ def do_compare(args):
                                   placements=placements, seed=args.seed, workers=args.workers or None,
                                   preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
                                   push_cm=args.push_cm, push_at_s=args.push_at_s,
-                                  progress=not args.quiet, keep_trials=bool(args.trials_json))
+                                  progress=not args.quiet, keep_trials=bool(args.trials_json),
+                                  params=dict(args.param))
     except ValueError as e:
         raise PackError(str(e)) from None
     detail = rep.pop("trials_detail", None)
@@ -76,7 +77,7 @@ def do_compare(args):
 
 
 def add_compare(p):
-    from host.cli import DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS
+    from host.cli import DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS, add_param_flag
     p.add_argument("--controllers", default="toggle,trim,oracle",
                    help="comma-separated controller names (default: toggle,trim,oracle)")
     p.add_argument("--trials", type=TRIALS, default=1000, help="trials per cell (default 1000)")
@@ -92,6 +93,7 @@ def add_compare(p):
     p.add_argument("--push-cm", type=float, default=0.0,
                    help="disturbance: push two agents this far mid-run (0: none; the lab test: 5)")
     p.add_argument("--push-at-s", type=float, default=5.0, help="when the push comes [s]")
+    add_param_flag(p)
     p.add_argument("--json", default="out/compare.json")
     p.add_argument("--trials-json", help="also write every trial's summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -228,8 +228,9 @@ def _past(rng, L, ok, fp):
     return discs, polys, {"gates": len(gates), "inner_gap_m": [g for _, g in gates]}
 
 
-def make_course(k, seed=1, preset="paper-sim"):
-    """Course k of the benchmark seeded with `seed`."""
+def make_course(k, seed=1, preset="paper-sim", gains=None):
+    """Course k of the benchmark seeded with `seed`; gains: controller parameters over the
+    defaults (the time limit follows their goal speed k3)."""
     family = FAMILIES[k % len(FAMILIES)]
     j = k // len(FAMILIES)  # this family's occurrence number
     cs = course_seed(seed, k)
@@ -269,6 +270,7 @@ def make_course(k, seed=1, preset="paper-sim"):
     sc.polygons = [[world(p) for p in poly] for poly in polys]
     sc.name = "course-%02d-%s" % (k, family)
     sc.seed = cs % (2 ** 31)
+    sc.gains.update(gains or {})
     k3 = sc.controller_params()["k3"]
     sc.duration_s = round(TIME_FACTOR * L / k3 + TIME_MARGIN_S, 1)
     params = dict(params, goal_dist_m=L, tilt_deg=sc.tilt_deg, footprint_m=fp_start)
@@ -277,9 +279,9 @@ def make_course(k, seed=1, preset="paper-sim"):
     return Course(k, family, sc, params)
 
 
-def generate(n=20, seed=1, preset="paper-sim"):
+def generate(n=20, seed=1, preset="paper-sim", gains=None):
     """Courses 0..n-1 of the benchmark seeded with `seed`."""
-    return [make_course(k, seed, preset) for k in range(n)]
+    return [make_course(k, seed, preset, gains) for k in range(n)]
 
 
 # ---- judging -----------------------------------------------------------------------------
@@ -452,14 +454,15 @@ def group_figures(rows):
 
 
 def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", progress=False, limit_s=None,
-                  route="planned"):
+                  route="planned", params=None):
     """Every controller on courses 0..n-1; returns the report dict (per-run rows included).
     Deterministic on any worker count (each run depends only on its course and controller).
     limit_s caps every course's time limit (quick looks: what needs longer fails on time).
     route: "planned" (the robots head along host.route's route round obstacles too wide to
-    pass under the load) or "straight" (the goal itself: the paper's fields alone)."""
+    pass under the load) or "straight" (the goal itself: the paper's fields alone). params:
+    controller parameters over the defaults, as a scenario's [controller] table."""
     workers = workers or os.cpu_count() or 1
-    courses = generate(n, seed, preset)
+    courses = generate(n, seed, preset, params)  # params: the controllers' (not a family's)
     for c in courses:
         c.scenario = dataclasses.replace(c.scenario, route=route)
         if limit_s is not None:
@@ -482,6 +485,7 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
     best = max(controllers, key=lambda c: per[c]["success_rate"])
     return {
         "courses": n, "seed": seed, "preset": preset, "controllers": list(controllers), "route": route,
+        "params": dict(params or {}),
         "families": {f: sum(1 for c in courses if c.family == f) for f in FAMILIES},
         "criteria": {"goal_tol_m": 0.05, "time_limit": "%.1f * distance / k3 + %.0f s" % (TIME_FACTOR, TIME_MARGIN_S),
                      "tilt_limit_deg": TILT_LIMIT_DEG, "stall": "best goal distance improves < 5 cm in 10 s"},
@@ -558,6 +562,8 @@ def add_courses(p):
     p.add_argument("--route", default="planned", choices=ROUTES,
                    help="planned (default): the robots head along a route round the obstacles too wide to "
                    "pass under the load; straight: at the goal itself (the paper's fields alone)")
+    from host.cli import add_param_flag
+    add_param_flag(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -573,8 +579,9 @@ def do_courses(args):
         raise PackError("--courses must be at least 1 and --workers at least 0")
     if args.limit_s is not None and not args.limit_s > 0:
         raise PackError("--limit-s must be positive")
+    params = dict(getattr(args, "param", None) or [])
     rep = run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
-                        progress=not args.quiet, limit_s=args.limit_s, route=args.route)
+                        progress=not args.quiet, limit_s=args.limit_s, route=args.route, params=params)
     _write_json(args.json, rep)
     print(table(rep))
     wrote = [args.json]
@@ -582,7 +589,7 @@ def do_courses(args):
         import pathlib
         d = pathlib.Path(args.export)
         d.mkdir(parents=True, exist_ok=True)
-        for c in generate(args.courses, args.seed):
+        for c in generate(args.courses, args.seed, gains=params):
             c.scenario.route = args.route
             (d / (c.name + ".toml")).write_text(to_toml(c))
         wrote.append(str(d))
@@ -613,6 +620,8 @@ def to_toml(course):
         out += ["[[obstacles]]", "polygon = [" + ", ".join(vec(v) for v in p) + "]", ""]
     out += ["[sim]", "duration_s = %s" % num(sc.duration_s), "rate_hz = %s" % num(sc.rate_hz),
             "sensor_range_m = %s" % num(sc.sensor_range_m), ""]
+    if sc.gains:
+        out += ["[controller]"] + ["%s = %s" % (k, num(v)) for k, v in sorted(sc.gains.items())] + [""]
     return "\n".join(out)
 
 
