@@ -68,6 +68,7 @@ class Robot:
         self.last_ack = 0
         self.loop_us = 0
         self.told = 0  # set_goal explained once
+        self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
         self.rx = self.tx = None
         self.ctrl = self.omni = None
         if self.id is not None and cfg.get("key") is not None:
@@ -123,7 +124,17 @@ class Robot:
         w = self.wheels
         if kind == wire.MEASUREMENT:
             m = self.m
-            vx, vy = self.ctrl.step(m)
+            try:
+                vx, vy = self.ctrl.step(m)
+                bad = vx - vx or vy - vy  # nan or inf: no wheel speeds
+            except Exception as e:  # a bug in the controller: the robot stops, and listens on
+                bad = e
+            if bad:  # stop, say so once, count it; the next setpoint tries again
+                self.bad_steps += 1
+                if self.bad_steps == 1:
+                    self.say("controller %s %s: motors stopped" % (self.ctrl.name, "returned a non-finite "
+                             "velocity" if type(bad) is float else "raised %r" % (bad,)))
+                return self.halt()
             self.omni.drive(vx, vy, 0.0, m.heading if h is None else h, w)
         else:
             v = self.vel
@@ -223,10 +234,10 @@ class Robot:
                 return REFUSED  # stop first: a new controller starts from scratch
             try:
                 self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
-            except MemoryError:  # compiling its module from source: the old controller stays
+            except Exception as e:  # noqa: BLE001  (compiling its module...): the old one stays
                 gc.collect()
-                self.say("set_controller %s: out of heap loading it (deploy with --mpy)"
-                         % CONTROLLER_IDS[arg])
+                self.say("set_controller %s: %s" % (CONTROLLER_IDS[arg], "out of heap loading it (deploy "
+                         "with --mpy)" if isinstance(e, MemoryError) else repr(e)))
                 return ERROR
             return OK
         if op == wire.SET_GOAL:

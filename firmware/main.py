@@ -17,6 +17,16 @@ else:
         sys.path.append(_root)  # the repo root, where shared_algo lives
 
 
+def explain(e):
+    """e in one line: "file line N: Type: message" (the last frame its traceback names)."""
+    import io
+    s = io.StringIO()
+    sys.print_exception(e, s)
+    t = s.getvalue().strip().split("\n")
+    f = [x.split('"') for x in t if 'File "' in x]
+    return (f[-1][1].split("/")[-1] + f[-1][2].split(",")[1] + ": " if f else "") + t[-1].strip()
+
+
 def main(argv=None):
     if sys.platform == "esp32":
         hal = _hal_mod.Hal()
@@ -34,7 +44,12 @@ def main(argv=None):
         gc.collect()
         errors += hal.setup(cfg)
         import app
-        robot = app.Robot(hal, cfg, errors)
+        try:
+            robot = app.Robot(hal, cfg, errors)
+        except Exception as e:  # making its controller (module: SyntaxError, ImportError; heap)
+            gc.collect()
+            errors.append("%s: controller: %s: %s" % (hal.config_path(), cfg["controller"], explain(e)))
+            robot = app.Robot(hal, cfg, errors)  # the fault state: no controller
         robot.run()
     except KeyboardInterrupt:
         hal.stop()

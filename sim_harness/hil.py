@@ -71,6 +71,37 @@ class HilError(RuntimeError):
     pids = ()
 
 
+def cause(text, name=True):
+    """The useful line of a robot's console or of mpy-cross's output: a config fault's errors
+    (the robot refusing a command), else the last line (a traceback's message) after the file
+    and line of the last frame its traceback names ("mine.py line 24: "; name=False: "line 24: ")."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    for ln in reversed(lines):
+        if ": fault: refusing " in ln:
+            return ln.split(": fault: refusing ", 1)[1].split(": ", 1)[-1]
+    if not lines:
+        return "no console output"
+    last = lines[-1]
+    for ln in reversed(lines[:-1]):
+        if ln.startswith("Traceback"):
+            break
+        if ln.startswith('File "') and ", line " in ln:
+            f = ln.split('"')
+            at = f[2].split(",")[1].strip()
+            return "%s%s: %s" % (f[1].rsplit("/", 1)[-1] + " " if name else "", at, last)
+    return last
+
+
+def heap_hint(text, heap, mpy):
+    """What to do about a MemoryError in text ("" if there is none)."""
+    if "MemoryError" not in text:
+        return ""
+    if not mpy:
+        return " (out of heap: as mpy-cross bytecode, --mpy, the firmware needs less)"
+    return (" (out of heap even as mpy-cross bytecode: a %s heap is too small for this controller, "
+            "or its step allocates too much)" % heap)
+
+
 def interpreter():
     """What sys.implementation says in the robots' interpreter (the same micropython binary)."""
     exe = find_micropython()
@@ -156,6 +187,7 @@ class Session:
         self.key = key
         self.reply_timeout_s = reply_timeout_s
         self.robots = []
+        self.heap, self.mpy = "100K", False  # the robots' (start)
         self.down = [Link(random.Random("down:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
         self.up = ([Link(random.Random("up:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
                    if uplink else None)
@@ -187,10 +219,21 @@ class Session:
         return [r.proc.pid for r in self.robots]
 
     def start(self, cfg, heap, mpy=False):
+        self.heap, self.mpy = heap, mpy
         try:
             self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy))
         except RuntimeError as e:  # no micropython, mpy-cross failed, no banner in time
-            raise HilError("robot %s: %s" % (cfg["id"], e)) from None
+            head, _, rest = str(e).partition("\n")
+            if rest:  # "mpy-cross x.py: Traceback ...:\n...", "robot console has no 'pack' ...:\n..."
+                c = cause(rest, name=not head.startswith("mpy-cross "))
+                head = "%s: %s%s" % (head.split(": Traceback")[0].rstrip(":"), c, heap_hint(c, heap, mpy))
+            raise HilError("robot %s: %s%s" % (cfg["id"], head, "\n" + rest if rest else "")) from None
+
+    def why(self, r):
+        """Robot r's console: its useful line (cause()) with the heap hint, then the console."""
+        out = r.console()
+        c = cause(out.replace(r.config_path + ": ", ""))
+        return "%s%s\n%s" % (c, heap_hint(c, self.heap, self.mpy), out[-2000:])
 
     def close(self):
         """Kill every robot by its pid and close the sockets; never raises."""
@@ -211,12 +254,7 @@ class Session:
         for r in self.robots:
             rc = r.proc.poll()
             if rc is not None:
-                out = r.console()
-                last = ([ln for ln in out.splitlines() if ln.strip()] or ["no output"])[-1].strip()
-                if last.startswith("MemoryError"):
-                    last += " (out of heap: as mpy-cross bytecode, --mpy, the firmware needs less)"
-                raise HilError("robot %d: its process ended (exit %s): %s\n%s" % (
-                    r.rid, rc, last, out[-2000:]))
+                raise HilError("robot %d: its process ended (exit %s): %s" % (r.rid, rc, self.why(r)))
 
     # -- commands ------------------------------------------------------------------------------
     def command(self, i, op, arg=None, timeout_s=None):
@@ -312,8 +350,8 @@ class Session:
             for i in range(N_AGENTS):
                 if now - self._last_heard[i] > self.reply_timeout_s:
                     self.check_alive()
-                    raise HilError("robot %d sent nothing for %.1f s (more than %.1f s):\n%s" % (
-                        i, now - self._last_heard[i], self.reply_timeout_s, self.robots[i].console()[-2000:]))
+                    raise HilError("robot %d sent nothing for %.1f s (more than %.1f s): %s" % (
+                        i, now - self._last_heard[i], self.reply_timeout_s, self.why(self.robots[i])))
             wake = until
             for i in range(N_AGENTS):
                 wake = min(wake, self.down[i].next_due())
@@ -458,7 +496,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
                 if res != "ok":
                     if res is None and r.proc.poll() is not None:
                         ses.check_alive()  # it has gone: say why
-                    raise HilError("robot %d: %s was answered %r:\n%s" % (r.rid, wire.OP_NAMES[op], res, r.console()))
+                    raise HilError("robot %d: %s was answered %r: %s" % (r.rid, wire.OP_NAMES[op], res, ses.why(r)))
         tilt = pack.tilt_deg()
         metrics.observe(0.0, tilt, pack, 1.0)
         trace.add(0.0, tilt, pack)
@@ -472,6 +510,10 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
             else:
                 timing = _run_realtime(*step_args)
         ses.check_alive()
+        said = ["robot %d: %s" % (r.rid, ln.split(": ", 1)[-1]) for r in ses.robots
+                for ln in r.console().splitlines() if "returned a non-finite velocity" in ln]
+        if said:  # the robots stopped their motors (firmware/app.py): the run failed for that
+            metrics.end_early("controller_not_finite", "; ".join(said))
         interp = interpreter()
     except HilError as e:
         e.pids = ses.pids()
@@ -491,7 +533,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
             d["telemetry_dropped"] = ses.up[i].dropped
         per_robot.append(d)
     summary = {
-        "scenario": sc.name, "success": s["success"], "failures": s["failures"], "robots": N_AGENTS,
+        "scenario": sc.name, "success": s["success"], "failures": s["failures"],
+        "failure_notes": s["failure_notes"], "robots": N_AGENTS,
         "interpreter": interp, "mode": mode, "clock": clock, "world": world,
         "settle_s": s["first_below_2deg_s"], "stays_below_s": s["settle_s"],
         "final_tilt_deg": s["final_tilt_deg"], "goal_error_m": s["goal_error_m"],
@@ -538,8 +581,8 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
             tel = r.expect(wire.TELEMETRY, ses.reply_timeout_s)
             if tel is None:
                 ses.check_alive()
-                raise HilError("robot %d did not answer tick %d within %.1f s:\n%s" % (
-                    i, step, ses.reply_timeout_s, r.console()[-2000:]))
+                raise HilError("robot %d did not answer tick %d within %.1f s: %s" % (
+                    i, step, ses.reply_timeout_s, ses.why(r)))
             _take_wheels(ses, i, tel, wheels, pack, headings, dt, new_ax, new_ay)
         _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick)
 

@@ -56,6 +56,7 @@ class Metrics:
         self.stalled_since_s = None   # while stalled: start of the window without progress [s]
         self._window = collections.deque(maxlen=max(1, int(round(self.stall_window_s * sc.rate_hz))) + 1)
         self.carry_max_tilt_deg = 0.0  # largest tilt once levelled [deg]
+        self.fault = None  # (failure, note): what ended the run early (runner: a controller fault)
 
     def observe(self, t, tilt, pack, frac):
         if tilt < TILT_BOUND_DEG:
@@ -129,6 +130,10 @@ class Metrics:
                     self.node_jumps += 1
         self._prev = (ax[:], ay[:], nodes)
 
+    def end_early(self, failure, note):
+        """The run stops here with `failure` (a failures() name) and why, in words (`note`)."""
+        self.fault = (failure, note)
+
     def _progress(self, t, d):
         """Goal distance d [m] at time t [s]: time to goal and the stall detector."""
         if d <= self.goal_tol and self.goal_reached_s is None:
@@ -169,7 +174,9 @@ class Metrics:
     def failures(self):
         """Reasons this run failed, [] when it succeeded."""
         out = []
-        if self.first_below_s is None:
+        if self.fault is not None:  # the run was cut short: what it did not reach is no finding
+            out.append(self.fault[0])
+        elif self.first_below_s is None:
             out.append("never_below_%gdeg" % TILT_BOUND_DEG)
         if self.min_agent_clearance_m < 0.0 or self.min_obstacle_clearance_m < 0.0:
             out.append("collision")
@@ -181,7 +188,7 @@ class Metrics:
             out.append("branch_jump")
         if self.blocked_ticks:
             out.append("load_could_not_follow")
-        if self.has_goal and self.goal_error_m > self.goal_tol:
+        if self.has_goal and self.goal_error_m > self.goal_tol and self.fault is None:
             out.append("stalled" if self.stalled_since_s is not None else "goal_not_reached")
         return out
 
@@ -211,4 +218,5 @@ class Metrics:
             "stalled_since_s": self.stalled_since_s,
             "first_stall_s": self.first_stall_s,
             "stalls": self.stalls,
+            "failure_notes": [self.fault[1]] if self.fault is not None else [],
         }

@@ -45,6 +45,7 @@ def summary_text(run):
     if route is not None:
         lines.append("  route: planned, %.2f m round %d obstacle(s) too wide to pass under the load"
                      % (route.length_m, route.routed))
+    lines += ["  note: " + n for n in s["failure_notes"]]  # what ended the run early, if anything
     for n in run.start.notes:
         lines.append("  note: " + n)
     return "\n".join(lines)

@@ -137,6 +137,12 @@ def controller_names():
     return sorted(set(CONTROLLERS) | set(HOST_CONTROLLERS))
 
 
+def not_finite(ctrl, agent, t, vx, vy):
+    """The note of a controller command that is not a finite velocity."""
+    return "%s, agent %d, t %.2f s: returned (%s, %s)" % (
+        getattr(ctrl, "name", type(ctrl).__name__), agent, t, vx, vy)
+
+
 def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None,
         stop=None):
     """Simulate scenario `sc`. `controller` overrides sc.controller; `seed` overrides sc.seed for
@@ -148,7 +154,11 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     A host-only controller (sim_harness.oracle.HOST_CONTROLLERS, e.g. `oracle`) gets the full
     pack once per tick (step_full) instead of six measurements; its commands go through the
     same packet loss and wheel limits, and the noise generator is drawn from identically, so
-    every controller sees the same loss pattern on the same seed."""
+    every controller sees the same loss pattern on the same seed.
+
+    A command that is not a finite velocity (nan, inf) ends the run at that tick, before the
+    pack moves: metrics.failures() is ["controller_not_finite"] (plus whatever the run had
+    already done wrong), and its summary's failure_notes names the controller, agent and time."""
     seed = sc.seed if seed is None else seed
     start = start if start is not None else start_configuration(sc, random.Random(seed))
     pack = start.pack
@@ -222,6 +232,9 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                                   rod_m, joint_z)
                     vx = full[2 * i]
                     vy = full[2 * i + 1]
+                if vx - vx or vy - vy:  # nan or inf (x - x is 0.0 for every finite x)
+                    metrics.end_early("controller_not_finite", not_finite(controllers[i], i, t, vx, vy))
+                    break
                 # the robot's wheels: world velocity -> body frame -> wheel speeds, clamped
                 # omni.world_to_body with the heading's cos and sin computed once (headings
                 # do not change in the simulator): the same floats, fewer calls per tick
@@ -235,6 +248,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                 vel[2 * i + 1] = vy * s
             new_ax[i] = pack.ax[i] + vel[2 * i] * dt
             new_ay[i] = pack.ay[i] + vel[2 * i + 1] * dt
+        if metrics.fault is not None:
+            break  # the pack stays where the last valid commands left it
         frac = pack.move_agents(new_ax, new_ay)
         tilt = pack.tilt_deg()
         metrics.observe(t, tilt, pack, frac)

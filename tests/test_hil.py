@@ -1,6 +1,7 @@
 """Host-in-the-loop: six unchanged firmware instances on the real MicroPython unix port, the
 simulator as their world, in lockstep over UDP on loopback."""
 import json
+import re
 
 import pytest
 
@@ -104,5 +105,16 @@ def test_a_robot_that_dies_at_start_is_named_with_its_error():
     with pytest.raises(hil.HilError) as e:
         hil.run_hil(sc, heap="60K", horizon_s=0.2)
     first = str(e.value).splitlines()[0]
-    assert first.startswith("robot 0: its process ended (exit 1): MemoryError: "), first
+    assert re.match(r"robot 0: its process ended \(exit 1\): (\S+ line \d+: )?MemoryError: ", first), first
     assert "--mpy" in first
+
+
+def test_out_of_heap_with_mpy_names_the_heap_not_mpy():
+    # as bytecode the firmware needs less, but not this little: the hint says so, not "--mpy"
+    sc = scenario.load("balance")
+    sc.controller = "trim"
+    with pytest.raises(hil.HilError) as e:
+        hil.run_hil(sc, heap="30K", horizon_s=0.2, mpy=True)
+    first = str(e.value).splitlines()[0]
+    assert first.startswith("robot 0: ") and "MemoryError" in first, first
+    assert "a 30K heap is too small for this controller" in first and "--mpy" not in first, first
