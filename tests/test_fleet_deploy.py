@@ -159,20 +159,20 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
 
 
 def test_the_self_test_makes_the_robots_controller(lab, tmp_path):
-    # robot 1 runs trim: compiled from source on an 85 KB board the firmware imports, but trim's
+    # robot 1 runs trim: compiled from source on an 87 KB board the firmware imports, but trim's
     # module does not fit; the self-test makes the controller as the app will, so the deploy
     # says so (with the hint) instead of leaving a robot that crashes at boot. As .mpy it fits.
-    # (The window is narrow: at 80 KB the app's own import failed on CI's checkout path, the
-    # heap holding the paths too; at 90 KB trim's compile fits.)
+    # (The window is narrow, and moves as the firmware grows: measured at CI's checkout path and
+    # here, 84 to 90 KB pass, at 83 KB the app's own import fails, at 91 KB trim's compile fits.)
     env, port = lab
-    with UnixBoard(board_from(tmp_path, name="src"), heap="85K") as b:
+    with UnixBoard(board_from(tmp_path, name="src"), heap="87K") as b:
         r = pack(["deploy", "--port", b.url, "--robot-id", "1", "--resume"], env)
     assert r.returncode == 1
     assert "firmware %d.%d.%d" % firmware.version() in r.stdout  # app.py itself imported
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and "self-test failed: self-test raised MemoryError" in err
     assert err.endswith("(deploy with --mpy: compiling on the board takes heap)"), err
-    with UnixBoard(board_from(tmp_path, name="mpy"), heap="85K") as b:
+    with UnixBoard(board_from(tmp_path, name="mpy"), heap="87K") as b:
         r = pack(["deploy", "--port", b.url, "--robot-id", "1", "--resume", "--mpy"], env)
     assert r.returncode == 0, r.stderr
 
