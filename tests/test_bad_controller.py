@@ -279,3 +279,26 @@ def test_pack_hil_with_a_nan_controller_runs_to_the_end_and_fails_for_it(repo_co
     assert rep["failures"] == ["controller_not_finite"]
     assert "robot 0: controller mine returned a non-finite velocity: motors stopped" in rep["failure_notes"][0]
     assert all(p["answered"] == p["sent"] == 50 for p in rep["per_robot"])
+
+
+@needs_mp
+def test_pack_deploy_names_the_file_and_line_of_a_controller_that_does_not_compile(repo_copy, tmp_path):
+    # a robot configured for `mine`, whose module has a syntax error: the deploy's self-test
+    # (on the board, as the app would make the controller) says where, in one line
+    from host.fleet.unixboard import UnixBoard
+    (repo_copy / "shared_algo" / "mine.py").write_text(mine_source("syntax"))
+    pack_toml = tmp_path / "pack.toml"
+    pack_toml.write_text('[pack]\nwifi_ssid = "lab"\nmotor_pins = [[25, 26], [27, 14], [32, 33]]\n'
+                         '[[robot]]\nid = 0\ncontroller = "mine"\n')
+    env = dict(__import__("os").environ, PACK_HOME=str(tmp_path / "home"), PACK_WIFI_PASSWORD="w1fi-secret-x")
+    r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack", str(pack_toml)],
+                       cwd=repo_copy, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "board").mkdir()
+    with UnixBoard(tmp_path / "board", heap="100K") as b:
+        r = subprocess.run([sys.executable, "-m", "host.fleet", "deploy", "--port", b.url, "--robot-id", "0",
+                            "--resume"], cwd=repo_copy, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert 'self-test raised SyntaxError: invalid syntax (File "shared_algo/mine.py", line 13)' in err, err

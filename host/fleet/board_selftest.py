@@ -65,6 +65,16 @@ def _selftest():
         r["nomain"] = "nomain" in os.listdir()
     except Exception as e:  # MemoryError, ImportError, SyntaxError: told to the host
         r["exception"] = "%s: %s" % (type(e).__name__, e)
+        try:  # where a module does not compile or import: the traceback's last 'File "...", line N'
+            if not isinstance(e, MemoryError):
+                import io
+                buf = io.StringIO()
+                sys.print_exception(e, buf)
+                at = [ln.strip() for ln in buf.getvalue().splitlines() if ln.strip().startswith("File ")]
+                if at:
+                    r["exception"] += " (%s)" % at[-1].split(", in ")[0]
+        except Exception:  # noqa: BLE001  (out of heap for the traceback: the message stands)
+            pass
     gc.collect()
     r["free"] = gc.mem_free()
     return r
