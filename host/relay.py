@@ -26,6 +26,7 @@ from shared_algo.controller import make_controller
 from shared_algo.params import N_AGENTS, geometry
 from shared_algo.sensing import Measurement, PackState, sense
 
+SILENT_S = 1.0        # a robot sent packets but silent this long (no telemetry) is warned of
 REPLAN_S = 1.0        # route "planned": replanned at most this often ...
 REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
 MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
@@ -70,6 +71,7 @@ class RobotLink:
         self.next_due = None  # when the next packet to this robot is due [s]
         self.sent_times = []  # send times in the last status window [s]
         self.stopped_for = None  # why this robot was sent a stop, while it lasts
+        self.first_sent_at = None  # when the relay first sent it a packet [s]
 
 
 class Relay:
@@ -269,6 +271,8 @@ class Relay:
                     pkt = self.tx.velocity(link.id, vx, vy, 0.0, m.heading)
                 self._send(link, pkt)
                 link.sent += 1
+                if link.first_sent_at is None:
+                    link.first_sent_at = now
                 link.sent_times.append(now)
         self.latencies.append(self.now() - snap.received_s)
 
@@ -385,6 +389,23 @@ class Relay:
             if self.pack_stop is None and link.stopped_for is None and self.frames and hz < self.cfg.min_packet_hz:
                 out["warnings"].append("robot %d: packet rate %.0f Hz is below %.0f Hz"
                                        % (link.id, hz, self.cfg.min_packet_hz))
+            out["warnings"] += self._robot_warnings(link, hz, age)
+        return out
+
+    def _robot_warnings(self, link, hz, age):
+        """A robot that has gone silent, or that runs the other mode (it ignores our packets)."""
+        out = []
+        if hz > 0 and link.sent and (age if age is not None else self.now() - link.first_sent_at) > SILENT_S:
+            out.append("robot %d: %s while it is sent %.0f packets a second (off, crashed or off the "
+                       "network?)" % (link.id, "no telemetry yet" if age is None else
+                                      "no telemetry for %.1f s" % age, hz))
+        t = link.telemetry
+        if t is not None and age is not None and age <= SILENT_S:
+            mode = wire.MODE_NAMES[t["mode"]] if isinstance(t["mode"], int) else t["mode"]
+            if mode != self.cfg.mode:
+                out.append("robot %d runs %s, the relay sends %s setpoints: it ignores them (provision it "
+                           "%s, or run the relay %s)" % (link.id, mode, self.cfg.mode, self.cfg.mode,
+                                                       "--offboard" if mode == "offboard" else "onboard"))
         return out
 
 

@@ -58,6 +58,7 @@ def test_socket_url_lines_stamped_logged_and_nothing_written(tmp_path):
         "pack-0: idle; onboard toggle/lab; udp *:5800; clock realtime", ">>> "]
     assert all(re.match(STAMP + " ", ln) for ln in shown)
     log = open(readers[0].log_path).read().splitlines()
+    assert os.stat(readers[0].log_path).st_mode & 0o077 == 0  # owner-only, as the pack home
     assert len(log) == 4 and all(re.match(r"\d{4}-\d\d-\d\dT" + STAMP + " ", ln) for ln in log)
     assert log[0].endswith("pack: boot, reset cause: power on")
 

@@ -447,3 +447,40 @@ def test_natnet_source_names_the_bodies_of_its_model_definitions():
         finally:
             src.close()
     assert RigidBody  # (imported for the snapshots above)
+
+
+# ---- a robot that has gone silent, or runs the other mode ------------------------------------
+def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=None, seconds=2.0):
+    """Drive a relay (fake clock, 100 Hz frames) whose robots answer with telemetry in their own
+    mode; robot k falls silent after silent_after[k] seconds. Returns the last status line."""
+    cfg = packconfig.load(cfg_with(tmp_path, 'mode = "onboard"', 'mode = "%s"' % relay_mode))
+    ax, ay, hd, nodes = start()
+    clock = [0.0]
+    r = rl.Relay(cfg, KEY, sock=Capture(), now=lambda: clock[0])
+    robots = [wire.Sender(KEY, i) for i in range(6)]
+    silent_after = silent_after or {}
+    line = None
+    for k in range(int(seconds * 100)):
+        clock[0] += 0.01
+        r.on_snapshot(snapshot(ax, ay, hd, nodes, t=clock[0]))
+        for i in range(6):
+            if clock[0] < silent_after.get(i, 1e9) and k % 5 == 0:
+                mode = wire.MODE_NAMES.index(robot_mode_of(i))
+                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, 2, mode, (0.0, 0.0, 0.0), 1, k, 0, 0, 0,
+                                                        (1, 0, 0), 40000, 800)))
+        if k % 100 == 99:
+            line = rl.status_line(r.status(1.0))
+    return line
+
+
+def test_a_robot_that_goes_silent_is_warned_of(tmp_path):
+    line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard", silent_after={4: 0.5})
+    assert "WARNING: robot 4: no telemetry for 1.5 s while it is sent 100 packets a second" in line, line
+    assert "robot 3:" not in line  # the others answer
+
+
+def test_a_robot_in_the_other_mode_is_warned_of(tmp_path):
+    line = _run_relay_with_telemetry(tmp_path, "offboard", lambda i: "offboard" if i != 2 else "onboard")
+    assert ("WARNING: robot 2 runs onboard, the relay sends offboard setpoints: it ignores them "
+            "(provision it offboard, or run the relay onboard)") in line, line
+    assert "robot 1 runs" not in line

@@ -53,7 +53,9 @@ class Reader:
         self.prefix = prefix
         self.lines = 0
         self.s = open_port(port, baud)
-        self.log = open(log_path, "a", encoding="utf-8")
+        # owner-only from the first byte, as every file of the pack home (a console may show
+        # what a robot was told)
+        self.log = open(os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600), "a", encoding="utf-8")
         self.log_path = log_path
 
     def emit(self, text, t):
