@@ -125,3 +125,37 @@ def test_nothing_answers(lan, tmp_path):
     p.write_text("[pack]\nport = 9\n[[robot]]\nid = 5\n")
     with pytest.raises(Exception, match="no robot answered"):
         discover.discover(str(p), 0.5, LO, out=[].append)
+
+
+def test_robots_that_answer_but_send_no_telemetry_are_explained(tmp_path, monkeypatch):
+    # a relay driving the pack gets the robots' telemetry: discover's ping is answered, the
+    # state and heap stay unknown, and the listing says why
+    from types import SimpleNamespace
+    monkeypatch.setenv("PACK_HOME", str(tmp_path / "home"))
+    home.create_key(home.ensure_home() / "key.hex")
+    (home.home() / "pack.toml").write_text(
+        "[pack]\nport = 5800\n" + "".join('[[robot]]\nid = %d\naddress = "127.0.0.1"\n' % i for i in (0, 1)))
+
+    class QuietLink:  # both answer the ping; neither sends telemetry here
+        def __init__(self, key, bind):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def command(self, robots, op, **kw):
+            return {r: SimpleNamespace(result="ok", ms=0.5) for r in robots}
+
+        def telemetry(self, ids, wait_s):
+            return {}
+
+    monkeypatch.setattr(discover, "Link", QuietLink)
+    monkeypatch.setattr(mdns, "discover", lambda ids, timeout_s, interfaces: ({}, []))
+    lines = []
+    discover.discover(timeout_s=0.1, out=lines.append)
+    assert any(ln.startswith("0 ") and " ? " in ln for ln in lines), lines
+    assert "robot(s) 0 1 answered but sent no telemetry here: it goes to the relay while one drives them" \
+        in lines, lines

@@ -29,6 +29,7 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
     out("%-3s %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
         "id", "name", "address", "ping", "state", "fw", "free heap", "tel age", "seen by"))
     answered = {}
+    quiet = []  # answered the ping, sent us no telemetry
     for rid in pack.ids():
         name = "pack-%d.local" % rid
         if rid not in robots:
@@ -44,6 +45,7 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
             continue
         answered[rid] = robots[rid]
         if t is None:
+            quiet.append(rid)
             out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
                 rid, name, addr, "%.1f ms" % a.ms, "?", "?", "?", "none", how))
             continue
@@ -51,6 +53,9 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
         out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
             rid, name, addr, "%.1f ms" % a.ms, wire.STATE_NAMES[x["state"]],
             "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.0f ms" % (age * 1000), how))
+    if quiet:  # a robot sends its telemetry to whoever sent it its last setpoint
+        out("robot(s) %s answered but sent no telemetry here: it goes to the relay while one "
+            "drives them" % " ".join(map(str, quiet)))
     for name, host, port, props in relays:
         out("relay %s at %s:%d (%s)" % (name, host, port, " ".join(
             "%s=%s" % kv for kv in sorted(props.items()))))
