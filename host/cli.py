@@ -288,24 +288,6 @@ def add_bench(p):
     p.add_argument("--no-micropython", action="store_true", help="skip the on-interpreter benchmark")
 
 
-# ---- courses -----------------------------------------------------------------------------
-def do_courses(args):
-    """sim_harness.courses.do_courses, with its flags and output paths checked first."""
-    if not [c for c in args.controllers.split(",") if c.strip()]:
-        raise PackError("--controllers: empty list")
-    if args.seed < 0:
-        raise PackError("argument --seed: expected an integer >= 0, got '%d'" % args.seed)
-    out_file(args.json)
-    if args.export:
-        out_dir(args.export)
-    try:
-        return courses.do_courses(args)
-    except BrokenPipeError:  # its output piped into `head`: main() ends quietly
-        raise
-    except OSError as e:
-        raise write_error(e, args.export) from None
-
-
 # ---- hil ---------------------------------------------------------------------------------
 def do_hil(args):
     from sim_harness import hil, runner
@@ -571,7 +553,7 @@ COMMANDS = {
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
     "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
-    "courses": (do_courses, courses.add_courses,
+    "courses": (courses.do_courses, courses.add_courses,
                 "the generated obstacle-course benchmark: success per controller and course family"),
     "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),

@@ -551,9 +551,10 @@ def add_courses(p):
     p.add_argument("--controllers", default="toggle",
                    help="comma-separated controller names (default: toggle; known: %s)"
                    % ", ".join(_controller_names()))
-    p.add_argument("--courses", type=int, default=20, help="number of courses (default: 20)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=0, help="processes (default: one per core)")
+    from host.cli import SEED, TRIALS, WORKERS, add_param_flag
+    p.add_argument("--courses", type=TRIALS, default=20, help="number of courses (default: 20)")
+    p.add_argument("--seed", type=SEED, default=1)
+    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default: one per core)")
     p.add_argument("--json", default="out/courses.json", help="the report (default: out/courses.json)")
     p.add_argument("--export", metavar="DIR", help="also write every course as a scenario TOML here "
                    "(for pack sim --scenario DIR/course-NN-family.toml)")
@@ -562,36 +563,36 @@ def add_courses(p):
     p.add_argument("--route", default="planned", choices=ROUTES,
                    help="planned (default): the robots head along a route round the obstacles too wide to "
                    "pass under the load; straight: at the goal itself (the paper's fields alone)")
-    from host.cli import add_param_flag
     add_param_flag(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def do_courses(args):
-    from host.cli import PackError, _write_json
+    from host.cli import PackError, _write_json, out_dir, out_file, write_error
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not names:
+        raise PackError("--controllers: empty list")
     known = _controller_names()
     bad = [c for c in names if c not in known]
-    if not names or bad:
-        raise PackError("--controllers: unknown controller %r (known: %s)"
-                        % (bad[0] if bad else args.controllers, ", ".join(known)))
-    if args.courses < 1 or args.workers < 0:
-        raise PackError("--courses must be at least 1 and --workers at least 0")
+    if bad:
+        raise PackError("--controllers: unknown controller %r (known: %s)" % (bad[0], ", ".join(known)))
     if args.limit_s is not None and not args.limit_s > 0:
         raise PackError("--limit-s must be positive")
-    params = dict(getattr(args, "param", None) or [])
+    out_file(args.json)  # the output paths before the run: a bad one costs no time
+    d = out_dir(args.export) if args.export else None
+    params = dict(args.param)
     rep = run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
                         progress=not args.quiet, limit_s=args.limit_s, route=args.route, params=params)
     _write_json(args.json, rep)
     print(table(rep))
     wrote = [args.json]
-    if args.export:
-        import pathlib
-        d = pathlib.Path(args.export)
-        d.mkdir(parents=True, exist_ok=True)
-        for c in generate(args.courses, args.seed, gains=params):
-            c.scenario.route = args.route
-            (d / (c.name + ".toml")).write_text(to_toml(c))
+    if d is not None:
+        try:
+            for c in generate(args.courses, args.seed, gains=params):
+                c.scenario.route = args.route
+                (d / (c.name + ".toml")).write_text(to_toml(c))
+        except OSError as e:
+            raise write_error(e, d) from None
         wrote.append(str(d))
     print("wrote %s" % ", ".join(wrote))
     return 0
