@@ -141,6 +141,7 @@ def cell_figures(results):
         "success_rate": sum(1 for s in results if s["success"]) / n,
         "failures": failures,
         "below_2deg_s": _stats(s["first_below_2deg_s"] for s in results),
+        "crossed_2deg_s": _stats(s["crossed_2deg_s"] for s in results),
         "stays_below_s": _stats(s["settle_s"] for s in results),
         "collisions": sum(1 for s in results if "collision" in s["failures"]),
         "compression_violation_trials": sum(1 for s in results if s["compression_violations"]),
@@ -233,6 +234,11 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
             f["ratio_below_to_oracle_ci95"] = None if ref is None else ratio_ci95(
                 [t["first_below_2deg_s"] for t in results[(ci, name)]],
                 [t["first_below_2deg_s"] for t in results[(ci, "oracle")]], seed)
+            f["ratio_crossed_to_oracle"] = None if ref is None else _ratio(
+                f["crossed_2deg_s"]["median"], ref["crossed_2deg_s"]["median"])
+            f["ratio_crossed_to_oracle_ci95"] = None if ref is None else ratio_ci95(
+                [t["crossed_2deg_s"] for t in results[(ci, name)]],
+                [t["crossed_2deg_s"] for t in results[(ci, "oracle")]], seed)
             f["ratio_stays_to_oracle"] = None if ref is None else _ratio(
                 f["stays_below_s"]["median"], ref["stays_below_s"]["median"])
             row = {"noise_mm": nz, "loss": ls, "placement": pl, "controller": name}
@@ -272,19 +278,21 @@ def _f(v, fmt="%.2f"):
 def table(rep):
     """The report as one fixed-width text table."""
     push = rep.get("push_cm", 0.0) > 0.0
-    head = ("%5s %5s %-8s %-8s %7s %6s %6s %6s %6s %6s %-9s %6s %5s %5s %7s %7s" % (
+    head = ("%5s %5s %-8s %-8s %7s %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5s %5s %7s %7s" % (
         "noise", "loss", "place", "control", "success", "b.med", "b.p95", "s.med", "s.p95",
-        "xo.b", "xo.b.95%", "xo.s", "coll", "compr", "err.mm", "trav.m"))
+        "xo.b", "xo.b.95%", "xo.x", "xo.x.95%", "xo.s", "coll", "compr", "err.mm", "trav.m"))
     if push:
         head += " %6s %6s %5s" % ("rec.md", "rec.95", "norec")
     lines = [head]
     for r in rep["cells"]:
         b, s = r["below_2deg_s"], r["stays_below_s"]
         ci = r.get("ratio_below_to_oracle_ci95")
-        line = ("%5g %5g %-8s %-8s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %5d %5d %7s %7s" % (
+        cx = r.get("ratio_crossed_to_oracle_ci95")
+        line = ("%5g %5g %-8s %-8s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5d %5d %7s %7s" % (
             r["noise_mm"], r["loss"], r["placement"][:8], r["controller"][:8], 100.0 * r["success_rate"],
             _f(b["median"]), _f(b["p95"]), _f(s["median"]), _f(s["p95"]),
             _f(r["ratio_below_to_oracle"]), "-" if ci is None else "%.2f-%.2f" % tuple(ci),
+            _f(r.get("ratio_crossed_to_oracle"), "%.3f"), "-" if cx is None else "%.2f-%.2f" % tuple(cx),
             _f(r["ratio_stays_to_oracle"]), r["collisions"],
             r["compression_violation_trials"], _f(r["node_error_end_mm"]["median"], "%.1f"),
             _f(r["travel_m"]["median"], "%.3f")))
@@ -292,8 +300,10 @@ def table(rep):
             rc = r.get("recovery_s", {})
             line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
         lines.append(line)
-    lines.append("b: time to below %g deg [s]; s: time after which it stays below [s]; xo: median over "
-                 "the oracle's (xo.b.95%%: its 95%% interval, paired bootstrap over the trials); "
+    lines.append("b: time to below %g deg [s], the first tick below; s: time after which it stays "
+                 "below [s]; xo: median over the oracle's (xo.b.95%%: its 95%% interval, paired "
+                 "bootstrap over the trials; xo.x: of the times the tilt crossed the bound, "
+                 "interpolated between the ticks, free of their steps); "
                  "coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
                  "median node height error at the end; trav.m: median of the farthest-travelling agent"
                  % rep["tilt_bound_deg"] + ("; rec: recovery after the %g cm push at %g s [s], "

@@ -27,15 +27,6 @@ PRESETS = ("paper-sim", "lab")
 DPI = 100
 
 
-def controller_names():
-    """Every controller the simulator runs (the registry, plus host-only ones when present)."""
-    from sim_harness import runner
-    if hasattr(runner, "controller_names"):
-        return list(runner.controller_names())
-    from shared_algo.controller import CONTROLLERS
-    return sorted(CONTROLLERS)
-
-
 def _maps_numbers(maps, node=None):
     from sim_harness import fig_maps
     return [fig_maps.summary(m, node) for m in maps]
@@ -124,9 +115,9 @@ def make_fig8(out, scenario="obstacle-course"):
 def make_fig9(out, trials, seed, workers=None, progress=False):
     import matplotlib.pyplot as plt
 
-    from sim_harness import fig_theory, montecarlo
+    from sim_harness import fig_theory, montecarlo, runner
     from sim_harness.metrics import TILT_BOUND_DEG
-    names = controller_names()
+    names = runner.controller_names()
     num, data = {}, {}
     for name in names:
         sc = montecarlo.study_scenario(controller=name, seed=seed)

@@ -24,6 +24,12 @@ STALL_PROGRESS_M = 0.05    # ... in which the best goal distance must improve by
 CARRY_GRACE_S = 15.0       # carry tilt counts from the first time below the bound, at most this late [s]
 
 
+def crossing(before, after, bound=TILT_BOUND_DEG):
+    """Time the tilt crossed `bound` between two ticks (t, tilt), linear between them [s]."""
+    (t0, a), (t1, b) = before, after
+    return t0 + (t1 - t0) * (a - bound) / (a - b)
+
+
 class Metrics:
     def __init__(self, sc, geometry, goal):
         self.goal = goal
@@ -35,6 +41,8 @@ class Metrics:
         self.node_z = sc.controller_params()["node_z"]
         self.dt = 1.0 / sc.rate_hz
         self.first_below_s = None   # first time tilt < bound [s]
+        self.crossed_below_s = None  # when the tilt crossed the bound, between those ticks [s]
+        self._last = None            # (t, tilt) of the tick before
         self.last_above_s = None    # last time tilt >= bound [s]
         self.max_tilt_deg = 0.0
         self.min_agent_clearance_m = math.inf
@@ -62,8 +70,10 @@ class Metrics:
         if tilt < TILT_BOUND_DEG:
             if self.first_below_s is None:
                 self.first_below_s = t
+                self.crossed_below_s = t if self._last is None else crossing(self._last, (t, tilt))
         else:
             self.last_above_s = t
+        self._last = (t, tilt)
         if tilt > self.max_tilt_deg:
             self.max_tilt_deg = tilt
         if (self.first_below_s is not None or t >= CARRY_GRACE_S) and tilt > self.carry_max_tilt_deg:
@@ -198,6 +208,7 @@ class Metrics:
             "success": not self.failures(),
             "failures": self.failures(),
             "first_below_2deg_s": self.first_below_s,
+            "crossed_2deg_s": self.crossed_below_s,
             "settle_s": self.settle_s,
             "final_tilt_deg": self.final_tilt_deg,
             "max_tilt_deg": self.max_tilt_deg,

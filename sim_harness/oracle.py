@@ -16,9 +16,13 @@ their straight paths (a penalty; the closest approach of two agents moving in st
 form). The targets are one level assembly (edges
 rigid, every rod at length L), so when the agents arrive the kinematics carry the load there.
 
-Motion (`mode`): "together" (default): agent i moves at v_max * d_i / d_max, so all arrive
+Motion (`mode`): "each" (`oracle`, the issue's "drives every agent straight there at full
+speed"): every agent at v_max until it arrives, so the agents with short moves are there
+first; "together" (`oracle-together`): agent i moves at v_max * d_i / d_max, so all arrive
 together at d_max / v_max and the pack moves along the straight line between the two
-configurations; "each": every agent at v_max until it arrives. Commands are recomputed every tick
+configurations. Both are level after d_max / v_max; "each" gets below 2 degrees sooner
+(`pack compare`, 1,000 trials, 2 mm noise, 10 % loss: median 0.32 s against 0.34 s on
+`nominal`), so it is the yardstick. Commands are recomputed every tick
 from the true state towards the fixed targets (the last step lands exactly), and the plan is
 redone when an agent is found more than REPLAN_M from where its last command would have taken it
 (a push). The oracle's commands go through the same packet loss as everyone's (a lost packet:
@@ -185,13 +189,13 @@ class Oracle:
     """The host-only full-information reference. step_full(pack, t) -> [vx0, vy0, ..., vy5]
     world-frame velocities [m/s] for all six agents, from the true state."""
 
-    name = "oracle"
     full_state = True
     flips = 0
 
-    def __init__(self, geometry, params, mode="together", dt=0.02):
+    def __init__(self, geometry, params, mode="each", dt=0.02):
         if mode not in MODES:
             raise ValueError("oracle mode must be one of %s" % ", ".join(MODES))
+        self.name = "oracle" if mode == "each" else "oracle-" + mode
         self.geometry = geometry
         self.z_d = params["node_z"]
         self.v_max = params["v_max"]
@@ -245,9 +249,10 @@ class Oracle:
         return out
 
 
-HOST_CONTROLLERS = {"oracle": Oracle}
+HOST_CONTROLLERS = {"oracle": "each", "oracle-together": "together"}  # name: motion mode
 
 
 def make_host_controller(name, sc):
     """A host-only controller (full state) for scenario sc by name."""
-    return HOST_CONTROLLERS[name](sc.geometry, sc.controller_params(), dt=1.0 / sc.rate_hz)
+    return Oracle(sc.geometry, sc.controller_params(), mode=HOST_CONTROLLERS[name],
+                  dt=1.0 / sc.rate_hz)

@@ -26,7 +26,7 @@ def one_line_error(capsys, argv, command, *needles):
 @pytest.mark.parametrize("argv, needle", [
     (["sim", "--route", "plan"], "argument --route: invalid choice: 'plan'"),
     (["sim", "--controller", "pid"],
-     "argument --controller: unknown controller 'pid' (known: oracle, toggle, trim)"),
+     "argument --controller: unknown controller 'pid' (known: oracle, oracle-together, toggle, trim)"),
     (["sim", "--duration-s", "1e9"], "--duration-s"),
     (["sim", "--duration-s", "0"], "--duration-s"),
     (["sim", "--duration-s", "-5"], "--duration-s"),
@@ -40,7 +40,7 @@ def one_line_error(capsys, argv, command, *needles):
     (["montecarlo", "--horizon-s", "0"], "--horizon-s"),
     (["montecarlo", "--horizon-s", "-2"], "--horizon-s"),
     (["montecarlo", "--seed", "-3"], "--seed"),
-    (["montecarlo", "--controller", "pid"], "oracle, toggle, trim"),
+    (["montecarlo", "--controller", "pid"], "oracle, oracle-together, toggle, trim"),
     (["bench", "--trials", "0"], "--trials"),
     (["bench", "--trials", "-5"], "--trials"),
     (["bench", "--workers", "-1"], "--workers"),

@@ -62,12 +62,35 @@ def test_oracle_by_name_levels_the_load():
     assert m.final_tilt_deg < 1e-6 and m.node_height_error_m < 1e-9
     o = r.controllers[0]
     assert o.name == "oracle" and o.plans == 1
-    # straight at full speed, all arriving together: level after largest move / v_max
+    # every agent straight at full speed: level once the largest move is done
     v_max = sc.controller_params()["v_max"]
     assert m.first_below_s <= o.planned_move_m / v_max + 0.02
     assert "oracle" in runner.controller_names() and "trim" in runner.controller_names()
     with pytest.raises(ValueError):
         runner.run(sc, controller="no-such-controller")
+
+
+def test_oracle_moves_every_agent_at_full_speed_and_oracle_together_in_step():
+    sc = montecarlo.study_scenario(horizon_s=1.0)
+    seed = montecarlo.trial_seed(1, 2)
+    v_max = sc.controller_params()["v_max"]
+    speeds = {}
+    for name in ("oracle", "oracle-together"):
+        first = []
+
+        def hook(t, pack, first=first):
+            if not first:
+                first.append((pack.ax[:], pack.ay[:]))
+        r = runner.run(sc, controller=name, seed=seed, on_tick=hook)
+        st = r.start
+        ax, ay = first[0]
+        speeds[name] = [math.hypot(ax[i] - st.ax[i], ay[i] - st.ay[i]) * sc.rate_hz
+                        for i in range(6)]
+        assert r.controllers[0].name == name and r.metrics.failures() == []
+    # oracle: all six at v_max on the first tick; together: only the farthest, the rest slower
+    assert all(abs(v - v_max) < 1e-9 for v in speeds["oracle"]), speeds["oracle"]
+    slow = [v for v in speeds["oracle-together"] if v < 0.9 * v_max]
+    assert abs(max(speeds["oracle-together"]) - v_max) < 1e-9 and slow, speeds["oracle-together"]
 
 
 def test_every_controller_gets_the_same_start():
@@ -100,10 +123,28 @@ def test_compare_grid_and_table():
         if c["controller"] == "oracle":
             assert c["ratio_below_to_oracle"] == 1.0 and c["success_rate"] == 1.0
             assert c["ratio_below_to_oracle_ci95"] == [1.0, 1.0]
+            assert c["ratio_crossed_to_oracle"] == 1.0
     text = compare.table(rep)
     assert text.count("\n") == len(rep["cells"]) + 1 and "oracle" in text
     with pytest.raises(ValueError):
         compare.run_compare(["toggle", "nope"], 1, progress=False)
+
+
+def test_the_crossing_lies_between_the_last_tick_above_and_the_first_below():
+    sc = montecarlo.study_scenario(horizon_s=6.0, noise_height_m=0.002, loss=0.1)
+    dt = 1.0 / sc.rate_hz
+    for name in ("toggle", "trim", "oracle"):
+        tilts = []
+        r = runner.run(sc, controller=name, seed=montecarlo.trial_seed(3, 1),
+                       on_tick=lambda t, pack: tilts.append((t, pack.tilt_deg())))
+        s = r.metrics.summary()
+        t1 = s["first_below_2deg_s"]
+        k = [t for t, _ in tilts].index(t1)
+        (ta, a), (tb, b) = tilts[k - 1], tilts[k]
+        assert a >= 2.0 > b and tb == t1 and abs(tb - ta - dt) < 1e-9
+        # linear between the two ticks: where the straight line through them meets 2 degrees
+        assert ta < s["crossed_2deg_s"] <= t1
+        assert s["crossed_2deg_s"] == pytest.approx(ta + dt * (a - 2.0) / (a - b))
 
 
 def test_ratio_interval_is_paired_seeded_and_brackets_the_ratio():

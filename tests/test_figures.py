@@ -6,7 +6,7 @@ import pytest
 from PIL import Image
 
 from shared_algo.params import geometry
-from sim_harness import fig_maps, fig_theory, figures
+from sim_harness import fig_maps, fig_theory, figures, runner
 
 PNGS = ("fig3_singular.png", "sec3b_velocity.png", "fig5_lift_map.png", "fig6_lift_map_pair.png",
         "fig7_move_away.png", "sec4b_error_bound.png", "fig8_obstacle_course.png",
@@ -118,8 +118,8 @@ def test_fig3_condition_numbers(generated):
 def test_fig8_and_fig9(generated):
     n = generated[1]
     assert n["fig8"]["success"], n["fig8"]["failures"]
-    assert set(n["fig9"]) >= set(figures.controller_names()) >= {"toggle"}
-    for name in figures.controller_names():
+    assert set(n["fig9"]) >= set(runner.controller_names()) >= {"toggle"}
+    for name in runner.controller_names():
         assert n["fig9"][name]["trials"] == 6
         assert n["fig9"][name]["settle_s"]["n"] == 6
     assert 1.0 < n["fig9"]["_stop_band_tilt_deg"] < 2.0  # +-5 mm band: under the 2 deg bound
