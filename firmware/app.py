@@ -29,7 +29,7 @@ except ImportError:
     def const(x):
         return x
 
-FW = (0, 1, 0)  # firmware version in telemetry
+FW = (0, 2, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with telemetry)
 IDLE, ARMED, RUNNING, STOPPED, ESTOP, FAULT = range(6)  # wire.STATE_NAMES
 OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
@@ -173,6 +173,10 @@ class Robot:
         r = self._do(op, arg)
         self.last_ack = cmd_id
         self.hal.send(self.tx.ack(self.peer_id, cmd_id, r), addr)
+        if r == REFUSED or op == wire.PING:
+            # to the sender now, not at the next period (by then a relay's packet has taken the
+            # telemetry back): a ping's answer is the state, a refusal's reason is in it
+            self.telemetry()
 
     def _do(self, op, arg):
         s = self.state

@@ -16,12 +16,18 @@
         VELOCITY: (vx, vy, wz, heading)   COMMAND: (cmd_id, op, arg)   ACK: (cmd_id, result)
         TELEMETRY: a dict keyed by TELEMETRY_FIELDS
     rx.sender, rx.dest, rx.seq: of the last accepted packet; rx.rx_ok, rx.rx_bad, rx.missed,
-    rx.counts() -> {"ok", "missed", one key per reason}; rx.forget(sender=None) resyncs.
+    rx.restarts, rx.counts() -> {"ok", "missed", "restarts", one key per reason};
+    rx.forget(sender=None) resyncs.
 
 Replay rule, per stream (sender, dest): the first valid packet opens it at any seq; then a
 packet must be newer than the newest accepted (mod 2^32). Within WINDOW behind the newest, a
 seen number is 'replayed' and an unseen one 'out_of_order' (accepted if late=True); further
-back is 'stale'. State changes only for a packet whose tag and payload are valid.
+back is 'stale'. A newer setpoint or telemetry packet (the streams that run at a rate) adds the
+numbers it skips to `missed`, a late one takes one off; commands and acks come when someone
+types them, and each `pack` command is a process numbering from its clock, so their jumps are
+no loss. A packet WINDOW or more ahead opens the stream afresh (`restarts`: a sender started
+again from its clock) and adds nothing. State changes only for a packet whose tag and payload
+are valid.
 """
 
 # Packet: header (12) + payload + tag (16), little-endian, no padding:
@@ -146,11 +152,12 @@ class Receiver:
         self._win = {}  # sender << 8 | dest -> [newest seq, seen bitmap (bit k: newest - k)]
         self._n = dict.fromkeys(REASONS, 0)
         self.rx_ok = self.rx_bad = 0
-        self.missed = 0  # numbers skipped over by accepted packets, less those that came late
+        self.missed = 0  # numbers skipped over by accepted setpoints/telemetry, less late ones
+        self.restarts = 0  # streams opened afresh by a jump of WINDOW or more (not counted missed)
         self.sender = self.dest = self.seq = None
 
     def counts(self):
-        return dict(self._n, ok=self.rx_ok, missed=self.missed)
+        return dict(self._n, ok=self.rx_ok, missed=self.missed, restarts=self.restarts)
 
     def forget(self, sender=None):
         """Drop the replay state of `sender` (of all if None): its next valid packet reopens."""
@@ -208,15 +215,22 @@ class Receiver:
         x = parse(t, data, plen, m)
         if type(x) is str:
             return self._bad(x)
-        if w is None:
-            self._win[key] = [seq, _U32]  # numbers before the first count as seen
+        if w is None or WINDOW <= ahead < 0x80000000:
+            # the first packet of a stream, or one a window or more ahead (a sender started
+            # again from its clock: a new `pack` command, a restarted relay): the stream opens
+            # here and the numbers before count as seen, not as missed
+            self._win[key] = [seq, _U32]
+            if w is not None:
+                self.restarts += 1
         elif back:
             w[1] |= 1 << back
-            self.missed -= 1
+            if t != COMMAND and t != ACK and self.missed > 0:
+                self.missed -= 1
         else:
-            w[1] = (w[1] << ahead | 1) & _U32 if ahead < WINDOW else 1
+            w[1] = (w[1] << ahead | 1) & _U32
             w[0] = seq
-            self.missed += ahead - 1
+            if t != COMMAND and t != ACK:
+                self.missed += ahead - 1
         self.rx_ok += 1
         self.sender = data[4]
         self.dest = dest

@@ -142,7 +142,9 @@ def test_no_packet_for_longer_than_timeout_stops_the_wheels():
         stopped = wait_telemetry(fw, lambda t: not any(t["wheels"]))
         dt = time.monotonic() - t_sent
         assert stopped is not None, fw.console()
-        assert 0.15 <= dt < 1.0, dt
+        # the robot's clock counts whole milliseconds: "150 ms since the last setpoint" can be
+        # 149.x ms of real time (seen once: 0.14975 s)
+        assert 0.149 <= dt < 1.0, dt
         assert stopped["state"] == wire.STATE_NAMES.index("running")  # a new setpoint moves it
         fw.send(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
         assert wait_telemetry(fw, lambda t: any(t["wheels"])) is not None

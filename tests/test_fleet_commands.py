@@ -52,13 +52,18 @@ def six(tmp_path_factory):
             os.environ["PACK_HOME"] = old
 
 
-def states(key, port):
+def telemetry(key, port):
     with Link(key) as ln:
         robots = {i: (ADDR[i], port) for i in range(6)}
         acks = ln.command(robots, wire.PING)
         assert all(a.result == "ok" for a in acks.values()), acks
         tel = ln.telemetry(list(robots), 1.0)
-    return [wire.STATE_NAMES[tel[i][1]["state"]] for i in range(6)]
+    assert sorted(tel) == list(range(6)), "no telemetry from robot %s" % sorted(set(range(6)) - set(tel))
+    return [tel[i][1] for i in range(6)]
+
+
+def states(key, port):
+    return [wire.STATE_NAMES[t["state"]] for t in telemetry(key, port)]
 
 
 def pack(args):
@@ -71,8 +76,8 @@ def test_the_command_sequence(six):
     assert pack(["clear-estop"]).returncode == 0
     r = pack(["start"])  # from idle: refused, arm first
     assert r.returncode == 1
-    assert r.stdout.count("refused") == 6 and "arm it first" in r.stdout
-    assert r.stderr.strip() == "pack: start: refused by robot 0 1 2 3 4 5"
+    assert r.stdout.count("refused") == 6 and r.stdout.count("(not armed: arm it first)") == 6
+    assert r.stderr.strip() == "pack: start: refused by robot 0 1 2 3 4 5 (not armed: arm it first)"
     for cmd, state in (("arm", "armed"), ("start", "running"), ("stop", "stopped"),
                        ("start", "running"), ("estop", "estop")):
         r = pack([cmd])
@@ -82,12 +87,18 @@ def test_the_command_sequence(six):
             assert "robot %d  %s:%d" % (i, ADDR[i], port) in r.stdout
         assert states(key, port) == [state] * 6
     r = pack(["arm"])  # latched
-    assert r.returncode == 1 and "clear-estop first" in r.stdout
+    assert r.returncode == 1 and r.stdout.count("(in estop: clear-estop first)") == 6
+    assert r.stderr.strip() == "pack: arm: refused by robot 0 1 2 3 4 5 (in estop: clear-estop first)"
     r = pack(["clear-estop", "--robot", "2", "--robot", "4"])
     assert r.returncode == 0 and r.stdout.startswith("clear-estop: 2 robots")
     assert states(key, port) == ["estop", "estop", "idle", "estop", "idle", "estop"]
+    r = pack(["start"])  # each robot's own reason
+    assert r.stderr.strip() == "pack: start: refused by robot 0 1 3 5 (in estop: clear-estop " \
+        "first); robot 2 4 (not armed: arm it first)"
     assert pack(["clear-estop"]).returncode == 0
     assert states(key, port) == ["idle"] * 6
+    # a dozen pack commands, each a process numbering its packets from the clock: nothing lost
+    assert [t["missed"] for t in telemetry(key, port)] == [0] * 6
     for f in fws:
         assert f.proc.poll() is None
 
@@ -165,6 +176,25 @@ def test_the_tools_do_not_disturb_the_relays_stream(six):
     fw.drain()
     tel = fw.expect(wire.TELEMETRY, 1.0)
     assert tel is not None and tel["rejected"] == 0 and tel["state"] == 3  # stopped
+
+
+def test_a_ping_is_answered_with_the_state_while_a_relay_drives_the_robots(six):
+    """A robot sends its telemetry to whoever sent it the newest packet: with a relay's 50 Hz
+    stream that is the relay, except right after a ping, which is answered with it at once."""
+    import threading
+    key, port, fws = six
+    before = states(key, port)
+    stop = threading.Event()
+    relay = threading.Thread(target=estop_hil._relay, args=(
+        key, {i: (ADDR[i], port) for i in range(6)}, 50.0, stop, soak.example_measurement),
+        daemon=True)
+    relay.start()
+    try:
+        for _ in range(3):
+            assert states(key, port) == before
+    finally:
+        stop.set()
+        relay.join(2.0)
 
 
 def test_unknown_robot_and_no_key(six, tmp_path, monkeypatch):

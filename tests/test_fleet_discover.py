@@ -93,7 +93,7 @@ def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
         row = rows[1 + i].split()
         assert row[:3] == [str(i), "pack-%d.local" % i, "%s:%d" % (ADDR[i], port)]
         # id name address "<ping> ms" state fw heap "<telemetry age> ms" seen-by
-        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.1.0" and int(row[7]) > 10000
+        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.2.0" and int(row[7]) > 10000
         assert row[-2] == "ms" and row[-1] == "mDNS"
     assert rows[6].startswith("5   pack-5.local   -") and "no answer to mDNS" in rows[6]
     assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=1)" in r.stdout
@@ -128,8 +128,8 @@ def test_nothing_answers(lan, tmp_path):
 
 
 def test_robots_that_answer_but_send_no_telemetry_are_explained(tmp_path, monkeypatch):
-    # a relay driving the pack gets the robots' telemetry: discover's ping is answered, the
-    # state and heap stay unknown, and the listing says why
+    # older firmware sent a ping's telemetry to the relay driving the pack: discover's ping is
+    # answered, the state and heap stay unknown, and the listing says why
     from types import SimpleNamespace
     monkeypatch.setenv("PACK_HOME", str(tmp_path / "home"))
     home.create_key(home.ensure_home() / "key.hex")
@@ -157,5 +157,5 @@ def test_robots_that_answer_but_send_no_telemetry_are_explained(tmp_path, monkey
     lines = []
     discover.discover(timeout_s=0.1, out=lines.append)
     assert any(ln.startswith("0 ") and " ? " in ln for ln in lines), lines
-    assert "robot(s) 0 1 answered but sent no telemetry here: it goes to the relay while one drives them" \
-        in lines, lines
+    assert "robot(s) 0 1 answered but sent no telemetry here: firmware before 0.2 sends it to the " \
+        "relay while one drives them (`pack deploy` brings 0.2), or it was lost" in lines, lines

@@ -243,18 +243,19 @@ def test_any_bit_flip_or_truncation_is_rejected(tp, data):
     assert wire.Receiver(KEY, R).decode(pkt + extra) == (None, "long")
 
 
-def model(seen, seq, late):
-    """Reference replay rule: `seen` is the set of accepted numbers of one stream."""
+def model(seen, floor, seq, late):
+    """Reference replay rule: `seen` is the set of accepted numbers of one stream, `floor` the
+    number it was last opened at (None: not yet). Returns (reason or None, new floor)."""
     if not seen:
-        return None
+        return None, seq
     newest = max(seen)
-    if seq in seen or seq < min(seen):
-        return "replayed" if seq > newest - wire.WINDOW else "stale"
+    if seq in seen or seq < floor:
+        return ("replayed" if seq > newest - wire.WINDOW else "stale"), floor
     if seq > newest:
-        return None
+        return None, (seq if seq - newest >= wire.WINDOW else floor)  # far ahead: opens afresh
     if seq <= newest - wire.WINDOW:
-        return "stale"
-    return None if late else "out_of_order"
+        return "stale", floor
+    return (None if late else "out_of_order"), floor
 
 
 @FUZZ
@@ -264,15 +265,23 @@ def test_replay_window_matches_the_model(steps, late, base):
     # seqs near each other, shifted by `base` so that some runs cross the 2^32 wrap
     tx = wire.Sender(KEY, wire.HOST)
     rx = wire.Receiver(KEY, R, late=late)
-    seen = set()
+    seen, floor, opened = set(), None, []
     for s in steps:
-        want = model(seen, s, late)
-        got = rx.decode(tx.ack(R, 1, 0, seq=(base + s) & 0xFFFFFFFF))
-        assert got[1] == want if want else got[0] == wire.ACK, (s, sorted(seen), got)
+        want, new_floor = model(seen, floor, s, late)
+        got = rx.decode(tx.telemetry(R, *tw.TELE, seq=(base + s) & 0xFFFFFFFF))
+        assert got[1] == want if want else got[0] == wire.TELEMETRY, (s, sorted(seen), got)
         if want is None:
             seen.add(s)
-    gaps = max(seen) - min(seen) + 1 - len(seen)
-    assert rx.missed == gaps and rx.rx_ok == len(seen)
+            if new_floor != floor:
+                opened.append(new_floor)
+            floor = new_floor
+    # the gaps inside each stretch between openings; the jumps between stretches are restarts
+    bounds = opened + [max(seen) + 1]
+    gaps = 0
+    for lo, hi in zip(bounds, bounds[1:]):
+        inside = [x for x in seen if lo <= x < hi]
+        gaps += max(inside) - lo + 1 - len(inside)
+    assert rx.missed == gaps and rx.rx_ok == len(seen) and rx.restarts == len(opened) - 1
 
 
 def raises(fn, *args):

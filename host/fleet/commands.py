@@ -9,18 +9,27 @@ is stopped by hand.
 from host.fleet import home, known
 from host.fleet.errors import FleetError
 from host.fleet.link import Link
+from shared_algo import wire
 
 ESTOP_WITHIN_MS = 100.0  # the acknowledgement budget of an e-stop
 # name -> (wire op, resend interval [s], deadline [s])
 OPS = {"arm": ("ARM", 0.1, 1.0), "start": ("START", 0.1, 1.0), "stop": ("STOP", 0.05, 1.0),
        "estop": ("ESTOP", 0.01, 1.0), "clear-estop": ("CLEAR_ESTOP", 0.1, 1.0)}
-WHY_REFUSED = {"arm": "(in estop: clear-estop first; or a bad config: pack monitor)",
-               "start": "(arm it first; or in estop, or a bad config)",
-               "clear-estop": "(a bad config: pack monitor)", "stop": "", "estop": ""}
+# why a robot refuses, from the state its telemetry reports right after the refusal
+WHY_REFUSED = {"estop": "in estop: clear-estop first", "idle": "not armed: arm it first",
+               "fault": "config fault: `pack monitor` shows it, fix the config and deploy",
+               "running": "running: stop it first"}
+
+
+def why_refused(tel):
+    """The reason for a refusal, from the robot's telemetry after it (None: none came)."""
+    if tel is None:
+        return "(no telemetry came to say why: `pack monitor`)"
+    state = wire.STATE_NAMES[tel[1]["state"]]
+    return "(%s)" % WHY_REFUSED.get(state, "in state %s" % state)
 
 
 def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=print):
-    from shared_algo import wire
     op_name, resend_s, deadline = OPS[name]
     pack, robots, missing = known.known(pack_path, only)
     key = home.load_key()
@@ -35,6 +44,8 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     with Link(key, bind) as ln:
         acks = ln.command(targets, getattr(wire, op_name), deadline_s=deadline_s or deadline,
                           resend_s=resend_s, broadcast=broadcast)
+        refusing = [rid for rid in acks if acks[rid].result not in (None, "ok")]
+        tel = ln.telemetry(refusing, 0.3) if refusing else {}  # a refusing robot sends its state
     heard = [rid for rid in missing if broadcast and acks[rid].result is not None]
     missing = [rid for rid in missing if rid not in heard]
     for rid in missing:
@@ -58,7 +69,7 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
             state = "%-8s %7.2f ms%s" % (a.result, a.ms, "" if a.sends == 1 else
                                          " (%d sends)" % a.sends)
             if a.result != "ok":
-                state += "  " + WHY_REFUSED[name]
+                state += "  " + why_refused(tel.get(rid))
         out("  robot %d  %-21s %s" % (rid, where, state))
     for rid in missing:
         out("  robot %d  no address known: NOT SENT%s" % (
@@ -89,9 +100,12 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     elif missing:
         raise FleetError("not sent to robot %s: no address known" % " ".join(map(str, missing)),
                          hint="add address = \"host\" to its [[robot]], or run `pack discover`")
-    refused = [r for r in acks if acks[r].result not in (None, "ok")]
-    if refused:
-        raise FleetError("refused by robot %s" % " ".join(map(str, sorted(refused))))
+    why = {}  # reason -> the refusing robots
+    for rid in sorted(r for r in acks if acks[r].result not in (None, "ok")):
+        why.setdefault(why_refused(tel.get(rid)), []).append(str(rid))
+    if why:
+        raise FleetError("refused by " + "; ".join("robot %s %s" % (" ".join(rids), reason)
+                                                   for reason, rids in why.items()))
     return acks
 
 

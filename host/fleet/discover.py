@@ -53,9 +53,10 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
         out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
             rid, name, addr, "%.1f ms" % a.ms, wire.STATE_NAMES[x["state"]],
             "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.0f ms" % (age * 1000), how))
-    if quiet:  # a robot sends its telemetry to whoever sent it its last setpoint
-        out("robot(s) %s answered but sent no telemetry here: it goes to the relay while one "
-            "drives them" % " ".join(map(str, quiet)))
+    if quiet:  # firmware 0.2 answers a ping with telemetry; before, it went to a driving relay
+        out("robot(s) %s answered but sent no telemetry here: firmware before 0.2 sends it to "
+            "the relay while one drives them (`pack deploy` brings 0.2), or it was lost"
+            % " ".join(map(str, quiet)))
     for name, host, port, props in relays:
         out("relay %s at %s:%d (%s)" % (name, host, port, " ".join(
             "%s=%s" % kv for kv in sorted(props.items()))))

@@ -14,14 +14,15 @@ next measurements as stale. The robot answers to whoever sent the packet, whatev
 The first number of a Link is the wall clock in ms, and close() waits until the clock has passed
 the highest number it used (at most a few ms), so the next run of a tool starts above it and the
 robots' replay windows take its first packet (two tools running at the same moment may still
-collide; a resend gets through).
+collide; a resend gets through). Those jumps are not counted as missed packets on the robots:
+only gaps in setpoint and telemetry streams are (docs/WIRE.md, Replay).
 """
 import socket
 import time
 
 from shared_algo import wire
 
-TOOL = 241  # sender id of the pack command-line tools (the relay is wire.HOST, 240)
+TOOL = wire.HOST_CLI  # 241, sender id of the pack command-line tools (the relay is wire.HOST, 240)
 
 
 def _now_ms():

@@ -152,7 +152,8 @@ def test_bad_packet_corpus():
 # Replay window scripts, one Receiver each: "seq:result" (seq mod 2^32), "m=N" checks rx.missed.
 STRICT = """1000:ok 1000:replayed 999:replayed 1001:ok 1004:ok m=2 1003:out_of_order
     1002:out_of_order 1001:replayed 1004:replayed 973:replayed 972:stale
-    1104:ok m=101 1103:out_of_order 1072:stale 1073:out_of_order 1105:ok m=101"""
+    1035:ok m=32 1034:out_of_order 1036:ok m=32
+    1136:ok m=32 1135:replayed 1105:replayed 1104:stale 1137:ok m=32 1139:ok m=33"""
 # late=True; -2 is 2^32 - 2, and 2 follows it in serial order
 LATE = "-2:ok 2:ok m=3 0:ok m=2 0:replayed -2:replayed -1:ok m=1 -30:stale -29:replayed 1:ok m=0"
 
@@ -165,19 +166,35 @@ def run_window(script, late):
             assert rx.missed == int(step[2:]), (step, rx.missed)
             continue
         seq, want = step.split(":")
-        kind, x = rx.decode(tx.ack(R, 0, 0, seq=int(seq) & 0xFFFFFFFF))
+        kind, x = rx.decode(tx.velocity(R, 0.0, 0.0, 0.0, 0.0, seq=int(seq) & 0xFFFFFFFF))
         assert (x if kind is None else "ok") == want, (step, x)
     return rx
 
 
 def test_replay_window_strict():
     rx = run_window(STRICT, False)
-    assert rx.seq == 1105 and rx.rx_ok == 5
+    # 1004 -> 1035 skips 30 (31 ahead, inside the window); 1036 -> 1136 is 100 ahead: the
+    # sender started again (a new process from its clock), not 99 lost packets
+    assert rx.seq == 1139 and rx.rx_ok == 8 and rx.restarts == 1 and rx.counts()["restarts"] == 1
 
 
 def test_replay_window_late_and_wrap():
     rx = run_window(LATE, True)
     assert rx.seq == 1 and rx.counts()["replayed"] == 3 and rx.counts()["stale"] == 1
+
+
+def test_gaps_in_commands_are_no_loss():
+    # each `pack` command is a process numbering from its clock: a few ms apart, its first
+    # packet lands a few numbers above the last one's; a setpoint stream's gaps are losses
+    tool = wire.Sender(KEY, wire.HOST_CLI)
+    relay = wire.Sender(KEY, wire.HOST)
+    rx = wire.Receiver(KEY, R)
+    for seq in (100, 101, 106, 109, 141, 142):  # commands: no gap is a loss, 141 a restart
+        assert rx.decode(tool.command(R, seq, wire.PING, seq=seq))[0] == wire.COMMAND
+    assert rx.missed == 0 and rx.restarts == 1
+    for seq in (7, 8, 10, 13, 14):  # setpoints: 9, 11 and 12 never came
+        assert rx.decode(relay.velocity(R, 0.0, 0.0, 0.0, 0.0, seq=seq))[0] == wire.VELOCITY
+    assert rx.missed == 3
 
 
 def test_streams_broadcast_and_forget():
@@ -197,4 +214,4 @@ def test_streams_broadcast_and_forget():
     sniff = wire.Receiver(KEY, None)  # me=None: every destination (a logger)
     assert sniff.decode(tx.ack(17, 0, 0))[0] == wire.ACK and sniff.dest == 17
     c = wire.Receiver(KEY, R).counts()
-    assert sorted(c) == sorted(("ok", "missed") + wire.REASONS) and sum(c.values()) == 0
+    assert sorted(c) == sorted(("ok", "missed", "restarts") + wire.REASONS) and sum(c.values()) == 0
