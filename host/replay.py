@@ -70,6 +70,10 @@ def _open(path):
     f.seek(0)
     if head != MAGIC:
         f.close()
+        if head[:4] == b"\x0a\x0d\x0d\x0a":  # a pcapng section header: a Wireshark capture
+            raise ReplayError("%s is a packet capture (pcapng), not a relay recording (MCAP): play it "
+                              "to the relay as its mocap, [mocap] source = \"pcapng\", path = \"%s\" "
+                              "(docs/LAB.md)" % (p, p))
         raise ReplayError("%s is not an MCAP file" % p)
     return f
 

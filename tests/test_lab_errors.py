@@ -433,6 +433,18 @@ def test_replay_messages_and_output_paths(tmp_path):
     assert (tmp_path / "x.json").exists()
 
 
+def test_a_packet_capture_given_to_replay_points_to_the_pcapng_source(tmp_path):
+    from host import replay as rp
+    from host.cli import PackError
+    from natnet_testdata import natnet_testdata
+    cap = natnet_testdata() / "motive-2.1-natnet-3.0" / "traffic.pcapng"
+    with pytest.raises(PackError) as e:
+        rp.do_replay(replay_args(cap, "--through", "sim"))
+    assert str(e.value) == ("%s is a packet capture (pcapng), not a relay recording (MCAP): play it to "
+                            "the relay as its mocap, [mocap] source = \"pcapng\", path = \"%s\" "
+                            "(docs/LAB.md)" % (cap, cap))
+
+
 def test_natnet_source_names_the_bodies_of_its_model_definitions():
     from host.mocap import NatNetSource
     from sim_harness.fake_motive import FakeMotive
