@@ -27,6 +27,7 @@ from shared_algo.params import N_AGENTS, geometry
 from shared_algo.sensing import Measurement, PackState, sense
 
 SILENT_S = 1.0        # a robot sent packets but silent this long (no telemetry) is warned of
+LOSS_WARN = 0.1       # a robot that missed more than this share of the window's packets is warned of
 REPLAN_S = 1.0        # route "planned": replanned at most this often ...
 REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
 MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
@@ -72,6 +73,7 @@ class RobotLink:
         self.sent_times = []  # send times in the last status window [s]
         self.stopped_for = None  # why this robot was sent a stop, while it lasts
         self.first_sent_at = None  # when the relay first sent it a packet [s]
+        self.loss_mark = None  # (packets sent, the robot's missed count) at the last status
 
 
 class Relay:
@@ -384,8 +386,10 @@ class Relay:
             link.sent_times = [t for t in link.sent_times if t >= cut]
             hz = len(link.sent_times) / window_s
             age = None if link.telemetry_at is None else now - link.telemetry_at
+            missed = link.telemetry["missed"] if link.telemetry is not None else None
             out["robots"].append({"id": link.id, "packet_hz": hz, "sent": link.sent, "stops": link.stops,
-                                  "telemetry_age_s": age, "stopped_for": link.stopped_for})
+                                  "telemetry_age_s": age, "stopped_for": link.stopped_for,
+                                  "missed": missed})
             if self.pack_stop is None and link.stopped_for is None and self.frames and hz < self.cfg.min_packet_hz:
                 out["warnings"].append("robot %d: packet rate %.0f Hz is below %.0f Hz"
                                        % (link.id, hz, self.cfg.min_packet_hz))
@@ -393,13 +397,21 @@ class Relay:
         return out
 
     def _robot_warnings(self, link, hz, age):
-        """A robot that has gone silent, or that runs the other mode (it ignores our packets)."""
+        """A robot that has gone silent, that runs the other mode (it ignores our packets), or
+        that misses many of them (its telemetry's missed count against the packets sent)."""
         out = []
+        t = link.telemetry
+        if t is not None:
+            mark, link.loss_mark = link.loss_mark, (link.sent, t["missed"])
+            if mark is not None:
+                sent, lost = link.sent - mark[0], t["missed"] - mark[1]  # a restarted robot: < 0
+                if sent >= 10 and lost > LOSS_WARN * sent:
+                    out.append("robot %d: missed %d of the %d packets sent since the last status "
+                               "(%.0f %%: WiFi?)" % (link.id, lost, sent, 100.0 * lost / sent))
         if hz > 0 and link.sent and (age if age is not None else self.now() - link.first_sent_at) > SILENT_S:
             out.append("robot %d: %s while it is sent %.0f packets a second (off, crashed or off the "
                        "network?)" % (link.id, "no telemetry yet" if age is None else
                                       "no telemetry for %.1f s" % age, hz))
-        t = link.telemetry
         if t is not None and age is not None and age <= SILENT_S:
             mode = wire.MODE_NAMES[t["mode"]] if isinstance(t["mode"], int) else t["mode"]
             if mode != self.cfg.mode:
@@ -430,7 +442,9 @@ def status_line(s):
         parts.append("route %.1f m round %d (plan %d)" % (r["length_m"], r["round"], r["plans"]))
     for r in s["robots"]:
         age = "-" if r["telemetry_age_s"] is None else "%.1fs" % r["telemetry_age_s"]
-        parts.append("r%d %2.0fHz tel %s%s" % (r["id"], r["packet_hz"], age, " stopped" if r.get("stopped_for") else ""))
+        parts.append("r%d %2.0fHz tel %s%s%s" % (r["id"], r["packet_hz"], age,
+                                                 " missed %d" % r["missed"] if r.get("missed") else "",
+                                                 " stopped" if r.get("stopped_for") else ""))
     line = " | ".join(parts)
     if s["pack_stop"]:
         line += " | STOPPED: " + s["pack_stop"]

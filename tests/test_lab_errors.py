@@ -462,9 +462,11 @@ def test_natnet_source_names_the_bodies_of_its_model_definitions():
 
 
 # ---- a robot that has gone silent, or runs the other mode ------------------------------------
-def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=None, seconds=2.0):
+def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=None, seconds=2.0,
+                              missed_of=lambda i, k: 0):
     """Drive a relay (fake clock, 100 Hz frames) whose robots answer with telemetry in their own
-    mode; robot k falls silent after silent_after[k] seconds. Returns the last status line."""
+    mode; robot k falls silent after silent_after[k] seconds; robot i's telemetry at tick k
+    reports missed_of(i, k) missed. Returns the last status line."""
     cfg = packconfig.load(cfg_with(tmp_path, 'mode = "onboard"', 'mode = "%s"' % relay_mode))
     ax, ay, hd, nodes = start()
     clock = [0.0]
@@ -478,8 +480,8 @@ def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=
         for i in range(6):
             if clock[0] < silent_after.get(i, 1e9) and k % 5 == 0:
                 mode = wire.MODE_NAMES.index(robot_mode_of(i))
-                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, 2, mode, (0.0, 0.0, 0.0), 1, k, 0, 0, 0,
-                                                        (1, 0, 0), 40000, 800)))
+                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, 2, mode, (0.0, 0.0, 0.0), 1, k, 0,
+                                                        missed_of(i, k), 0, (1, 0, 0), 40000, 800)))
         if k % 100 == 99:
             line = rl.status_line(r.status(1.0))
     return line
@@ -489,6 +491,19 @@ def test_a_robot_that_goes_silent_is_warned_of(tmp_path):
     line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard", silent_after={4: 0.5})
     assert "WARNING: robot 4: no telemetry for 1.5 s while it is sent 100 packets a second" in line, line
     assert "robot 3:" not in line  # the others answer
+
+
+def test_a_robot_that_misses_many_packets_is_warned_of(tmp_path):
+    # robot 1 misses a fifth of what it is sent (its telemetry's missed count), robot 2 one in
+    # fifty, robot 3 restarted (its count went back to 0): only robot 1 is warned of
+    def missed_of(i, k):
+        return {1: k // 5, 2: k // 50, 3: 500 if k < 120 else 0}.get(i, 0)
+    line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard", seconds=3.0,
+                                     missed_of=missed_of)
+    assert "WARNING: robot 1: missed 20 of the 100 packets sent since the last status (20 %: WiFi?)" \
+        in line, line
+    assert "robot 2: missed" not in line and "robot 3: missed" not in line
+    assert " tel 0.0s missed 59 | r2 " in line and " tel 0.0s missed 5 | r3 " in line, line
 
 
 def test_a_robot_in_the_other_mode_is_warned_of(tmp_path):
