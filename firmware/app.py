@@ -148,6 +148,8 @@ class Robot:
         kind, x = self.rx.decode(data, self._spare)
         if kind is None:
             return 0  # counted by the receiver (rejected in telemetry)
+        if kind == wire.TELEMETRY or kind == wire.ACK:
+            return 0  # a robot's packet (signed, but robot -> host): not ours to act on or answer
         self.peer = addr
         self.peer_id = self.rx.sender
         if kind == wire.MEASUREMENT:
@@ -160,11 +162,9 @@ class Robot:
             if self.mode != 1:
                 return kind
             self.vel = x
-        elif kind == wire.COMMAND:
+        else:  # wire.COMMAND
             self.command(x[0], x[1], x[2], addr)
             return kind
-        else:
-            return 0  # telemetry/ack from someone else: not ours to act on
         self.fresh = kind
         self.last_rx = self.hal.ticks_ms()
         return kind
@@ -259,7 +259,7 @@ class Robot:
         rx = self.rx
         self.hal.send(self.tx.telemetry(
             self.peer_id, self.state, self.mode, self.wheels,
-            self.ctrl.delta if self.ctrl is not None else 0, rx.rx_ok, rx.rx_bad,
+            self.ctrl.delta if self.ctrl is not None and self.state == RUNNING else 0, rx.rx_ok, rx.rx_bad,
             rx.missed if rx.missed > 0 else 0, self.last_ack, FW, gc.mem_free(),
             self.loop_us), self.peer)
 

@@ -134,8 +134,10 @@ class Hal:
 
     def seq0(self):
         # a new run numbers its packets after the last run's, so a host that keeps its
-        # receiver across a restart of this process still takes them
-        return (time.time_ns() // 1000000) & 0xFFFFFFFF
+        # receiver across a restart of this process still takes them: the clock in 16 us
+        # ticks, 62,500 a second (in lockstep a robot answers up to about 20,000 setpoints a
+        # second, more than a millisecond clock's 1,000); wraps after 19 h
+        return (time.time_ns() // 16000) & 0xFFFFFFFF
 
     # -- watchdog: none on the host ------------------------------------------------------------
     def wdt_start(self, ms):

@@ -22,12 +22,12 @@
 Replay rule, per stream (sender, dest): the first valid packet opens it at any seq; then a
 packet must be newer than the newest accepted (mod 2^32). Within WINDOW behind the newest, a
 seen number is 'replayed' and an unseen one 'out_of_order' (accepted if late=True); further
-back is 'stale'. A newer setpoint or telemetry packet (the streams that run at a rate) adds the
-numbers it skips to `missed`, a late one takes one off; commands and acks come when someone
-types them, and each `pack` command is a process numbering from its clock, so their jumps are
-no loss. A packet WINDOW or more ahead opens the stream afresh (`restarts`: a sender started
-again from its clock) and adds nothing. State changes only for a packet whose tag and payload
-are valid.
+back is 'stale'. In a stream that has carried a setpoint or telemetry (one that runs at a rate),
+a newer packet adds the numbers it skips to `missed` and a late one takes one off; a stream of
+commands alone comes when someone types them (each `pack` command is a process numbering from
+its clock), so its jumps are no loss. A packet WINDOW or more ahead opens the stream afresh
+(`restarts`: a sender started again from its clock) and adds nothing. State changes only for a
+packet whose tag and payload are valid.
 """
 
 # Packet: header (12) + payload + tag (16), little-endian, no padding:
@@ -149,7 +149,8 @@ class Receiver:
         self._pads = _key_pads(key)
         self.me = me
         self.late = late
-        self._win = {}  # sender << 8 | dest -> [newest seq, seen bitmap (bit k: newest - k)]
+        self._win = {}  # sender << 8 | dest -> [newest seq, seen bitmap (bit k: newest - k),
+        #                                        whether it has carried setpoints/telemetry]
         self._n = dict.fromkeys(REASONS, 0)
         self.rx_ok = self.rx_bad = 0
         self.missed = 0  # numbers skipped over by accepted setpoints/telemetry, less late ones
@@ -215,22 +216,26 @@ class Receiver:
         x = parse(t, data, plen, m)
         if type(x) is str:
             return self._bad(x)
+        steady = t != COMMAND and t != ACK  # a setpoint or telemetry: a stream at a rate
         if w is None or WINDOW <= ahead < 0x80000000:
             # the first packet of a stream, or one a window or more ahead (a sender started
             # again from its clock: a new `pack` command, a restarted relay): the stream opens
             # here and the numbers before count as seen, not as missed
-            self._win[key] = [seq, _U32]
+            self._win[key] = [seq, _U32, steady or (w is not None and w[2])]
             if w is not None:
                 self.restarts += 1
-        elif back:
-            w[1] |= 1 << back
-            if t != COMMAND and t != ACK and self.missed > 0:
-                self.missed -= 1
         else:
-            w[1] = (w[1] << ahead | 1) & _U32
-            w[0] = seq
-            if t != COMMAND and t != ACK:
-                self.missed += ahead - 1
+            steady = steady or w[2]  # gaps count in a stream that has carried setpoints/telemetry
+            w[2] = steady
+            if back:
+                w[1] |= 1 << back
+                if steady and self.missed > 0:
+                    self.missed -= 1
+            else:
+                w[1] = (w[1] << ahead | 1) & _U32
+                w[0] = seq
+                if steady:
+                    self.missed += ahead - 1
         self.rx_ok += 1
         self.sender = data[4]
         self.dest = dest

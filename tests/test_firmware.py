@@ -6,6 +6,7 @@ import math
 import os
 import pathlib
 import signal
+import socket
 import subprocess
 import tempfile
 import time
@@ -70,6 +71,40 @@ def test_answers_ping():
     with Firmware(LOCKSTEP) as fw:
         assert fw.command(wire.PING) == "ok"
         assert "pack-3: idle; onboard toggle/lab" in fw.console()
+
+
+def test_a_restarted_robot_numbers_its_packets_above_the_last_runs():
+    # in lockstep a robot answers thousands of setpoints a second, more than a millisecond clock
+    # counts: a host that keeps its receiver across the restart must still take its packets
+    cfg = dict(LOCKSTEP, port=soak.free_port())
+    with Firmware(cfg) as fw:
+        for k in range(5000):
+            assert fw.measurement(example_measurement(t=0.02 * k)) is not None
+        kept, last = fw.rx, fw.rx.seq
+    with Firmware(cfg) as fw:
+        fw.rx = kept
+        assert fw.command(wire.PING) == "ok", kept.counts()
+        assert (kept.seq - last) & 0xFFFFFFFF < 0x80000000 and kept.counts()["stale"] == 0
+
+
+def test_robot_packets_sent_to_a_robot_are_not_answered():
+    # telemetry and acks go robot -> host: signed or not, a robot does not take the sender of
+    # one for its host (its telemetry would follow it)
+    with Firmware(dict(LOCKSTEP, clock="realtime", telemetry_hz=50)) as fw:
+        assert fw.command(wire.PING) == "ok"
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            other.bind(("127.0.0.1", 0))
+            other.settimeout(0.3)
+            as_robot = wire.Sender(soak.KEY, 4)
+            other.sendto(bytes(as_robot.telemetry(fw.rid, 0, 0, (0.0, 0.0, 0.0), 0, 0, 0, 0, 0, (0, 2, 0), 1, 1)),
+                         fw.addr)
+            other.sendto(bytes(as_robot.ack(fw.rid, 1, 0)), fw.addr)
+            with pytest.raises(socket.timeout):
+                other.recv(512)  # nothing comes to the sender of those
+        finally:
+            other.close()
+        assert fw.expect(wire.TELEMETRY, 1.0) is not None  # it still reports to us
 
 
 def test_onboard_measurement_gives_the_shared_algo_wheel_speeds():
@@ -305,11 +340,13 @@ def test_commands_gains_controller_goal_stop():
         vx, vy = ctrl.step(seen)
         omni().drive(vx, vy, 0.0, seen.heading, out)
         assert close(tel["wheels"], out), (tel["wheels"], out)
+        assert tel["toggle"] == ctrl.delta != 0
         assert fw.command(wire.SET_CONTROLLER, 0) == "refused"  # not while running
         assert fw.command(wire.SET_GOAL, (1.0, 2.0)) == "refused"
         assert fw.command(wire.STOP) == "ok"
         tel = fw.measurement(example_measurement(t=0.02))
         assert tel["state"] == wire.STATE_NAMES.index("stopped") and not any(tel["wheels"])
+        assert tel["toggle"] == 0  # no controller decision while it does not run
         assert fw.command(wire.SET_CONTROLLER, 200) == "invalid"
         assert fw.command(wire.SET_CONTROLLER, 0) == "ok"
         assert fw.command(wire.START) == "ok"

@@ -195,6 +195,11 @@ def test_gaps_in_commands_are_no_loss():
     for seq in (7, 8, 10, 13, 14):  # setpoints: 9, 11 and 12 never came
         assert rx.decode(relay.velocity(R, 0.0, 0.0, 0.0, 0.0, seq=seq))[0] == wire.VELOCITY
     assert rx.missed == 3
+    # the relay's stop commands share its stream: 15..19 lost before one is a loss all the same
+    assert rx.decode(relay.command(R, 1, wire.STOP, seq=20))[0] == wire.COMMAND
+    assert rx.missed == 8
+    assert rx.decode(relay.velocity(R, 0.0, 0.0, 0.0, 0.0, seq=21))[0] == wire.VELOCITY
+    assert rx.missed == 8
 
 
 def test_streams_broadcast_and_forget():
