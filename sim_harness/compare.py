@@ -21,7 +21,6 @@ import os
 import random
 import statistics
 import time
-import warnings
 
 from shared_algo.params import side_of
 from sim_harness import montecarlo, parallel, runner
@@ -121,12 +120,17 @@ def trial(args):
     return cell, name, k, s
 
 
-def _stats(values):
-    v = sorted(x for x in values if x is not None)
+def _time_stats(values):
+    """montecarlo.stats for a time to get somewhere, where None (it never got there) counts as later
+    than every time: a median or p95 that falls on such a trial is None, not the median of the
+    trials that made it. n: how many got there."""
+    v = sorted(math.inf if x is None else x for x in values)
     if not v:
         return {"median": None, "p95": None, "max": None, "n": 0}
     p95 = v[min(len(v) - 1, int(math.ceil(0.95 * len(v))) - 1)]
-    return {"median": statistics.median(v), "p95": p95, "max": v[-1], "n": len(v)}
+    figs = (statistics.median(v), p95, v[-1])
+    return dict(zip(("median", "p95", "max"), (None if math.isinf(x) else x for x in figs)),
+                n=sum(1 for x in v if not math.isinf(x)))
 
 
 def cell_figures(results):
@@ -140,19 +144,19 @@ def cell_figures(results):
         "trials": n,
         "success_rate": sum(1 for s in results if s["success"]) / n,
         "failures": failures,
-        "below_2deg_s": _stats(s["first_below_2deg_s"] for s in results),
-        "crossed_2deg_s": _stats(s["crossed_2deg_s"] for s in results),
-        "stays_below_s": _stats(s["settle_s"] for s in results),
+        "below_2deg_s": _time_stats(s["first_below_2deg_s"] for s in results),
+        "crossed_2deg_s": _time_stats(s["crossed_2deg_s"] for s in results),
+        "stays_below_s": _time_stats(s["settle_s"] for s in results),
         "collisions": sum(1 for s in results if "collision" in s["failures"]),
         "compression_violation_trials": sum(1 for s in results if s["compression_violations"]),
         "compression_violations": sum(s["compression_violations"] for s in results),
-        "node_error_end_mm": _stats(1000.0 * s["node_height_error_m"] for s in results),
-        "travel_m": _stats(s["travel_m"] for s in results),
+        "node_error_end_mm": montecarlo.stats(1000.0 * s["node_height_error_m"] for s in results),
+        "travel_m": montecarlo.stats(s["travel_m"] for s in results),
         "flips": statistics.mean(s["toggle_flips"] for s in results),
     }
     if results and "push_applied" in results[0]:
-        out["recovery_s"] = _stats(s.get("recovery_s") for s in results)
-        out["first_recovery_s"] = _stats(s.get("first_recovery_s") for s in results)
+        out["recovery_s"] = _time_stats(s.get("recovery_s") for s in results)
+        out["first_recovery_s"] = _time_stats(s.get("first_recovery_s") for s in results)
         out["not_recovered"] = sum(1 for s in results if s.get("push_applied") and s.get("recovery_s") is None)
     return out
 
@@ -166,23 +170,21 @@ BOOTSTRAP = 2000  # resamples of the ratio's confidence interval
 
 def ratio_ci95(mine, ref, seed):
     """95% confidence interval of median(mine) / median(ref) over paired trials (mine[k] and
-    ref[k] are trial k of two controllers; None: never got there): percentile bootstrap,
-    resampling trials, both controllers with the same draw. None if either never gets there.
-    A median of times in whole ticks moves in steps, so the interval is in steps too."""
+    ref[k] are trial k of two controllers; None: never got there, later than any time):
+    percentile bootstrap, resampling trials, both controllers with the same draw. None when a
+    bound is not finite (in over 2.5 % of the resamples a median falls on a trial that never
+    got there). A median of times in whole ticks moves in steps, so the interval is in steps too."""
     import numpy as np
-    a = np.array([np.nan if v is None else v for v in mine], dtype=float)
-    b = np.array([np.nan if v is None else v for v in ref], dtype=float)
-    if np.isnan(a).all() or np.isnan(b).all():
-        return None
+    a = np.array([np.inf if v is None else v for v in mine], dtype=float)
+    b = np.array([np.inf if v is None else v for v in ref], dtype=float)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(a), size=(BOOTSTRAP, len(a)))
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)  # a resample with no arrival: NaN, dropped
-        r = np.nanmedian(a[idx], axis=1) / np.nanmedian(b[idx], axis=1)
-    r = r[np.isfinite(r)]
-    if not len(r):
+    ma, mb = np.median(a[idx], axis=1), np.median(b[idx], axis=1)
+    with np.errstate(all="ignore"):  # a reference that never got there: no ratio (inf)
+        r = np.where(np.isinf(mb), np.inf, ma / mb)
+        lo, hi = np.percentile(r, [2.5, 97.5])  # beside an inf: nan, no bound
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         return None
-    lo, hi = np.percentile(r, [2.5, 97.5])
     return [float(lo), float(hi)]
 
 
@@ -300,7 +302,8 @@ def table(rep):
             rc = r.get("recovery_s", {})
             line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
         lines.append(line)
-    lines.append("b: time to below %g deg [s], the first tick below; s: time after which it stays "
+    lines.append("b: time to below %g deg [s], the first tick below (-: the median or p95 trial never got "
+                 "there); s: time after which it stays "
                  "below [s]; xo: median over the oracle's (xo.b.95%%: its 95%% interval, paired "
                  "bootstrap over the trials; xo.x: of the times the tilt crossed the bound, "
                  "interpolated between the ticks, free of their steps); "

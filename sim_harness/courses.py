@@ -540,11 +540,10 @@ def table(rep):
 
 # ---- the command (pack courses) ----------------------------------------------------------
 def _controller_names():
-    try:
-        return runner.controller_names()
-    except (AttributeError, ImportError):
-        from shared_algo.controller import CONTROLLERS
-        return sorted(CONTROLLERS)
+    """The controllers a course can run: the robots' (the host-only oracles have no goal or
+    obstacle terms)."""
+    from shared_algo.controller import CONTROLLERS
+    return sorted(CONTROLLERS)
 
 
 def add_courses(p):
@@ -574,6 +573,9 @@ def do_courses(args):
         raise PackError("--controllers: empty list")
     known = _controller_names()
     bad = [c for c in names if c not in known]
+    if bad and bad[0] in runner.controller_names():  # a host-only oracle
+        raise PackError("--controllers: %r only levels the load where it stands (no goal or obstacle "
+                        "terms): not for courses (courses run: %s)" % (bad[0], ", ".join(known)))
     if bad:
         raise PackError("--controllers: unknown controller %r (known: %s)" % (bad[0], ", ".join(known)))
     if args.limit_s is not None and not args.limit_s > 0:

@@ -47,10 +47,11 @@ def run_trial(args):
     return k, s
 
 
-def _stats(values):
-    if not values:
+def stats(values):
+    """Median, p95, max and count of the values that are not None."""
+    v = sorted(x for x in values if x is not None)
+    if not v:
         return {"median": None, "p95": None, "max": None, "n": 0}
-    v = sorted(values)
     p95 = v[min(len(v) - 1, int(math.ceil(0.95 * len(v))) - 1)]
     return {"median": statistics.median(v), "p95": p95, "max": v[-1], "n": len(v)}
 
@@ -90,14 +91,15 @@ def report(sc, results, seed, workers, wall):
         "workers": workers,
         "success_rate": sum(1 for s in results if not s["failures"]) / len(results),
         "below_2deg_rate": len(below) / len(results),
-        "settle_s": _stats(below),
-        "stays_below_s": _stats(stay),
+        "settle_s": stats(below),
+        "crossed_2deg_s": stats(s["crossed_2deg_s"] for s in results),  # interpolated, of those below
+        "stays_below_s": stats(stay),
         "failures": failures,
         "max_residual_m": max(s["max_residual_m"] for s in results),
         "node_jumps": sum(s["node_jumps"] for s in results),
         "collisions": failures.get("collision", 0),
         "compression_violations": sum(s["compression_violations"] for s in results),
-        "final_tilt_deg": _stats([s["final_tilt_deg"] for s in results]),
+        "final_tilt_deg": stats(s["final_tilt_deg"] for s in results),
         "wall_s": wall,
         "steps": steps,
         "steps_per_s": steps / wall if wall > 0 else None,

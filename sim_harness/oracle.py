@@ -12,8 +12,11 @@ is the nearest point of the circle of radius r around P_j:
 
 and the plan minimises max_i | |a_i - P_j(x, y, yaw)| - r | over the pose (Nelder-Mead with
 restarts, pure Python), subject to the agents' footprints staying CLEARANCE_M apart all along
-their straight paths (a penalty; the closest approach of two agents moving in step is closed
-form). The targets are one level assembly (edges
+their straight paths as the mode moves them (a penalty; the closest approach of two agents is
+closed form, piece by piece between arrivals). Under packet loss an agent whose landing command
+is lost keeps its last velocity until a packet comes (v_max dt a tick past its target), so the
+footprints can come closer than CLEARANCE_M on the way (6.4 mm, once in 200 `wide` trials at
+10 % loss; never a collision in 1,000). The targets are one level assembly (edges
 rigid, every rod at length L), so when the agents arrive the kinematics carry the load there.
 
 Motion (`mode`): "each" (`oracle`, the issue's "drives every agent straight there at full
@@ -87,20 +90,40 @@ def worst_move(geometry, r, ax, ay, q):
     return w
 
 
-def path_clearance(ax, ay, tx, ty, radius):
+def _closest(px, py, ux, uy, s_end):
+    """min |p + s u| over s in [0, s_end]."""
+    uu = ux * ux + uy * uy
+    s = -(px * ux + py * uy) / uu if uu > 0.0 else 0.0
+    s = 0.0 if s < 0.0 else (s_end if s > s_end else s)
+    return math.hypot(px + s * ux, py + s * uy)
+
+
+def path_clearance(ax, ay, tx, ty, radius, mode="together"):
     """Smallest footprint-to-footprint distance [m] of any two agents while all move straight
-    from (ax, ay) to (tx, ty), arriving together (positions a + s (t - a), s in [0, 1])."""
+    from (ax, ay) to (tx, ty): "together", all arriving together (positions a + s (t - a), s in
+    [0, 1]); "each", all at one speed, each stopping at its target (positions a + min(s, d) u,
+    s the distance gone; between two agents' arrivals the relative motion is straight)."""
     best = math.inf
     for i in range(6):
         for k in range(i + 1, 6):
             px = ax[i] - ax[k]
             py = ay[i] - ay[k]
-            ux = (tx[i] - ax[i]) - (tx[k] - ax[k])
-            uy = (ty[i] - ay[i]) - (ty[k] - ay[k])
-            uu = ux * ux + uy * uy
-            s = -(px * ux + py * uy) / uu if uu > 0.0 else 0.0
-            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-            d = math.hypot(px + s * ux, py + s * uy)
+            if mode == "together":
+                d = _closest(px, py, (tx[i] - ax[i]) - (tx[k] - ax[k]),
+                             (ty[i] - ay[i]) - (ty[k] - ay[k]), 1.0)
+            else:
+                di = math.hypot(tx[i] - ax[i], ty[i] - ay[i])
+                dk = math.hypot(tx[k] - ax[k], ty[k] - ay[k])
+                ui = ((tx[i] - ax[i]) / di, (ty[i] - ay[i]) / di) if di > 0.0 else (0.0, 0.0)
+                uk = ((tx[k] - ax[k]) / dk, (ty[k] - ay[k]) / dk) if dk > 0.0 else (0.0, 0.0)
+                m = min(di, dk)  # both move until the nearer one arrives, then only the other
+                d = _closest(px, py, ui[0] - uk[0], ui[1] - uk[1], m)
+                qx = px + m * (ui[0] - uk[0])
+                qy = py + m * (ui[1] - uk[1])
+                if di > dk:
+                    d = min(d, _closest(qx, qy, ui[0], ui[1], di - dk))
+                elif dk > di:
+                    d = min(d, _closest(qx, qy, -uk[0], -uk[1], dk - di))
             if d < best:
                 best = d
     return best - 2.0 * radius
@@ -155,9 +178,10 @@ def current_pose(pack):
     return cx, cy, math.atan2(sy, sx)
 
 
-def plan(geometry, z_d, ax, ay, start_pose, restarts=4):
+def plan(geometry, z_d, ax, ay, start_pose, restarts=4, mode="each"):
     """The level pose q = (x, y, yaw) at node height z_d needing the smallest largest agent
-    move, from agents (ax, ay); returns (q, targets [(x, y)] x6, largest move [m])."""
+    move, from agents (ax, ay), its paths kept apart as `mode` moves the agents; returns
+    (q, targets [(x, y)] x6, largest move [m])."""
     r = level_reach(geometry, z_d)
     R = geometry["circumradius_m"]
     radius = geometry["agent_radius_m"]
@@ -168,7 +192,7 @@ def plan(geometry, z_d, ax, ay, start_pose, restarts=4):
         q = (p[0], p[1], p[2] / R)
         w = worst_move(geometry, r, ax, ay, q)
         tx, ty = targets_for(geometry, r, ax, ay, q)
-        gap = path_clearance(ax, ay, tx, ty, radius)
+        gap = path_clearance(ax, ay, tx, ty, radius, mode)
         if gap < need:
             w += PENALTY * (need - gap)
         return w
@@ -213,7 +237,8 @@ class Oracle:
 
     def _plan(self, pack):
         start = self.pose if self.pose is not None else current_pose(pack)
-        self.pose, self.targets, worst = plan(self.geometry, self.z_d, pack.ax, pack.ay, start)
+        self.pose, self.targets, worst = plan(self.geometry, self.z_d, pack.ax, pack.ay, start,
+                                              mode=self.mode)
         if self.planned_move_m is None:
             self.planned_move_m = worst
         self.plans += 1

@@ -50,6 +50,12 @@ def one_line_error(capsys, argv, command, *needles):
     (["compare", "--controllers", ","], "--controllers: empty list"),
     (["courses", "--controllers", ","], "--controllers: empty list"),
     (["courses", "--seed", "-3"], "--seed"),
+    # the host-only oracles level the load where it stands: no goal, no obstacles
+    (["courses", "--controllers", "trim,oracle"],
+     "--controllers: 'oracle' only levels the load where it stands (no goal or obstacle terms): "
+     "not for courses (courses run: toggle, trim)"),
+    (["sim", "--controller", "oracle-together", "--duration-s", "1"],
+     "obstacle-course: 'oracle-together' only levels the load where it stands"),
 ])
 def test_bad_flag_is_one_line_naming_it(capsys, argv, needle):
     one_line_error(capsys, argv, argv[0], needle)

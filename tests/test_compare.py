@@ -43,15 +43,28 @@ def test_plan_is_the_min_max_level_pose():
     assert pack.worst_residual() < 1e-12 and pack.tilt_deg() < 1e-9
 
 
-def test_plan_keeps_the_agents_apart_on_their_way():
-    sc, st = _start(5, "wide")
+@pytest.mark.parametrize("seed", [5, 11])  # on 11 the two motions come closest differently
+def test_plan_keeps_the_agents_apart_on_their_way(seed):
+    sc, st = _start(seed, "wide")
     g = sc.geometry
     z_d = sc.controller_params()["node_z"]
-    _, targets, _ = oracle.plan(g, z_d, st.ax, st.ay, oracle.current_pose(st.pack))
-    gap = oracle.path_clearance(st.ax, st.ay, [t[0] for t in targets], [t[1] for t in targets],
-                                g["agent_radius_m"])
-    assert gap >= min(oracle.CLEARANCE_M, oracle.path_clearance(st.ax, st.ay, st.ax, st.ay,
-                                                                g["agent_radius_m"])) - 1e-6
+    r = g["agent_radius_m"]
+    for mode in oracle.MODES:
+        _, targets, _ = oracle.plan(g, z_d, st.ax, st.ay, oracle.current_pose(st.pack), mode=mode)
+        tx, ty = [t[0] for t in targets], [t[1] for t in targets]
+        gap = oracle.path_clearance(st.ax, st.ay, tx, ty, r, mode)
+        assert gap >= min(oracle.CLEARANCE_M, oracle.path_clearance(st.ax, st.ay, st.ax, st.ay, r)) - 1e-6
+        # the closed form is the closest approach of the motion itself, sampled finely
+        d = [math.hypot(tx[i] - st.ax[i], ty[i] - st.ay[i]) for i in range(6)]
+        seen = math.inf
+        for n in range(2001):
+            f = n / 2000.0
+            pos = []
+            for i in range(6):
+                g_i = f if mode == "together" else min(1.0, f * max(d) / d[i]) if d[i] > 0 else 0.0
+                pos.append((st.ax[i] + g_i * (tx[i] - st.ax[i]), st.ay[i] + g_i * (ty[i] - st.ay[i])))
+            seen = min([seen] + [math.dist(pos[i], pos[k]) - 2 * r for i in range(6) for k in range(i + 1, 6)])
+        assert gap == pytest.approx(seen, abs=2e-4), (mode, gap, seen)
 
 
 def test_oracle_by_name_levels_the_load():
@@ -158,9 +171,26 @@ def test_ratio_interval_is_paired_seeded_and_brackets_the_ratio():
     assert compare.ratio_ci95(mine, ref, 1) == [lo, hi]  # seeded
     lo4, hi4 = compare.ratio_ci95(mine[:40], ref[:40], 1)  # ten times fewer trials: wider
     assert hi4 - lo4 > hi - lo
-    # a trial that never got below the bound is left out of that controller's median
-    assert compare.ratio_ci95([None] + mine[1:], ref, 1) is not None
+    # a trial that never got below the bound counts as later than every time: one such trial
+    # moves the interval up a little; a controller that mostly never gets there has none
+    lo1, hi1 = compare.ratio_ci95([None] + mine[1:], ref, 1)
+    assert lo1 >= lo and hi1 >= hi
     assert compare.ratio_ci95([None] * 5, ref[:5], 1) is None
+    assert compare.ratio_ci95([None if k % 3 else v for k, v in enumerate(mine)], ref, 1) is None
+    assert compare.ratio_ci95(mine, [None] * 399 + ref[:1], 1) is None  # nor to a reference that does not
+
+
+def test_a_controller_that_mostly_never_levels_shows_no_median():
+    # 62 of 100 never below 2 deg: the median trial is one of them, so there is no median time
+    # and no ratio, not the median of the 38 that made it (which looked as fast as the oracle)
+    done = [0.30 + 0.001 * k for k in range(38)]
+    s = compare.cell_figures([{"failures": [] if t else ["never_below_2deg"], "success": bool(t),
+                               "first_below_2deg_s": t, "crossed_2deg_s": t, "settle_s": t,
+                               "compression_violations": 0, "node_height_error_m": 0.0,
+                               "travel_m": 0.1, "toggle_flips": 0}
+                              for t in done + [None] * 62])
+    assert s["below_2deg_s"] == {"median": None, "p95": None, "max": None, "n": 38}
+    assert s["crossed_2deg_s"]["median"] is None and s["success_rate"] == 0.38
 
 
 def test_push_is_recovered_from():

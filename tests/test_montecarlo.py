@@ -26,6 +26,9 @@ def test_cli_writes_report_and_histogram(tmp_path, capsys):
     assert set(rep["settle_s"]) >= {"median", "p95", "max"}
     assert rep["success_rate"] == 1.0, rep["failures"]
     assert rep["settle_s"]["max"] < 5.0
+    # the interpolated crossing comes before the first tick below, by under a tick
+    c, b = rep["crossed_2deg_s"], rep["settle_s"]
+    assert c["n"] == b["n"] == 20 and b["median"] - 0.02 < c["median"] <= b["median"]
     png = out.with_suffix(".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "success 100.0%" in capsys.readouterr().out

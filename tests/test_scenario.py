@@ -31,6 +31,7 @@ def write(tmp_path, text):
     ("[sim]\nloss = 1.5", "sim.loss"),
     ("[controller]\nk9 = 1.0", "controller.k9"),
     ("[controller]\nname = 'magic'", "controller.name"),
+    ("[controller]\nname = 'oracle'\n[goal]\nxy = [2.0, 0.0]", "controller.name: 'oracle' only levels"),
     ("[[obstacles]]\ndisc = [1.0, 2.0, -1.0]", "obstacles[0].disc"),
     ("[[obstacles]]\npolygon = [[0.0, 0.0], [1.0, 0.0]]", "obstacles[0].polygon"),
     ("[[obstacles]]\nbox = [1.0]", "obstacles[0]"),
