@@ -460,9 +460,21 @@ def do_relay(args):
             print("relay: not advertised over mDNS: %s" % e)
     print("relay: %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d"
           % (cfg.mode, cfg.controller, len(r.links), cfg.source, port))
+    import signal
+    asked = []  # the signal that asked the relay to end
+
+    def end(signum, frame):  # Ctrl-C, kill, a closed terminal: end between frames, robots stopped
+        if asked:
+            raise KeyboardInterrupt  # a second time: at once
+        asked.append(signal.Signals(signum).name)
+
+    ends = [x for x in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if x is not None]
+    old_handlers = {x: signal.signal(x, end) for x in ends}
     try:
-        relay.run(r, source, duration_s=args.duration_s)
+        relay.run(r, source, duration_s=args.duration_s, stop=lambda: asked)
     finally:
+        for x, h in old_handlers.items():
+            signal.signal(x, h)
         source.close()
         sock.close()
         if advert is not None:
@@ -475,6 +487,9 @@ def do_relay(args):
             except RecordingError as e:
                 print("pack: relay: recording: %s" % e, file=sys.stderr)
     print(relay.status_line(r.status()))
+    if asked:
+        print("pack: relay: ended by %s; every robot was sent a stop" % asked[0], file=sys.stderr)
+        return 130
     return 0
 
 

@@ -462,15 +462,18 @@ def _tilt_deg(st):
     return math.degrees(math.acos(min(1.0, abs(nz) / n))) if n > 0 else 90.0
 
 
-def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_poll_s=0.01):
+def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_poll_s=0.01,
+        stop=None):
     """The relay's loop: poll the source, handle frames, drain telemetry, print the status
     line (and give it to the recorder, if any). Ends after duration_s (None: until
-    KeyboardInterrupt) or when a finite source says it has `finished`; stops every robot on exit."""
+    KeyboardInterrupt), when a finite source says it has `finished`, or when stop() (checked
+    between frames, so a frame and its packets are always handled and recorded whole) returns
+    something true; stops every robot on exit."""
     t_end = None if duration_s is None else relay.now() + duration_s
     next_status = relay.now() + status_every_s
     body_names = getattr(source, "body_names", None)  # the bodies the system defines, if it says
     try:
-        while t_end is None or relay.now() < t_end:
+        while (t_end is None or relay.now() < t_end) and not (stop is not None and stop()):
             snap = source.poll(max_poll_s)
             if snap is not None:
                 if body_names is not None:

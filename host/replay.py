@@ -14,9 +14,12 @@ asked for. ``finished`` turns True after the last frame; host.relay.run then end
   "recording"       received_s is the recorded one and now() is the recording's clock (the
                     relay's clock as it handled each frame, handled_s), so a
                     Relay(now=src.now) makes the same decisions (packet rate limit, frame
-                    timeout) as it made in the session. With speed 0 that clock is virtual: a
-                    poll(timeout_s) that finds the next frame further than timeout_s ahead
-                    advances it by timeout_s and returns None, as the relay saw silence.
+                    timeout) as it made in the session. That clock is virtual: a poll(timeout_s)
+                    that finds the next frame further than timeout_s ahead advances it by
+                    timeout_s and returns None, as the relay saw silence; every frame is handed
+                    over (none superseded). With speed > 0 each step is also waited for in wall
+                    time (the recorded pace times speed), so the decisions are the same at any
+                    speed.
 
 ``pack replay FILE.mcap``:
   --through relay --config PACK.toml   the recorded frames through a fresh Relay (the key from
@@ -281,9 +284,7 @@ class ReplaySource(MocapSource):
         """The clock a Relay should run on: time.monotonic(), or the recording's (timebase)."""
         if self.timebase == "live":
             return time.monotonic()
-        if self.speed == 0.0 or self._w0 is None:
-            return self._vnow
-        return self._r0 + (time.monotonic() - self._w0) * self.speed
+        return self._vnow
 
     def _take(self, due_by=None):
         """Return the next frame; with due_by (a wall time), skip to the newest frame due by then."""
@@ -323,6 +324,8 @@ class ReplaySource(MocapSource):
         start = time.monotonic()
         if self._w0 is None:
             self._w0 = start
+        if self.timebase == "recording":
+            return self._poll_recording(timeout_s)
         deadline = start + timeout_s
         for _ in range(MAX_POLL_STEPS):
             now = time.monotonic()
@@ -337,6 +340,25 @@ class ReplaySource(MocapSource):
                 return None
             time.sleep(min(due, deadline) - now)
         return None
+
+    def _poll_recording(self, timeout_s):
+        """The recording's clock at `speed` times the recorded pace: the same steps as with speed
+        0 (every frame handed over at its recorded time, never one superseded; silence advances
+        the clock by the timeout), each waited for in wall time. So a relay on now() makes the
+        recorded decisions at any speed, as `--check` needs."""
+        target = self._vnow + timeout_s
+        if self._next is not None and self._next[0] <= target:
+            self._wait_until(self._due(self._next[0]))
+            return self._take()
+        self._wait_until(self._due(target))
+        self._vnow = target
+        return None
+
+    @staticmethod
+    def _wait_until(wall):
+        left = wall - time.monotonic()
+        if left > 0:
+            time.sleep(left)
 
     def close(self):
         if self._it is not None:

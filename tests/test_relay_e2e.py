@@ -55,3 +55,69 @@ def test_pack_relay_end_to_end(tmp_path, capsys):
     finally:
         for s in sinks:
             s.close()
+
+
+def test_kill_ends_the_relay_between_frames_and_stops_every_robot(tmp_path):
+    """`kill PID` (SIGTERM) ends `pack relay` as Ctrl-C does: between frames, every robot sent a
+    stop, the recording whole (it replays to the same packets)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from host import packconfig, replay
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(6)]
+    proc = None
+    try:
+        for s in sinks:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.0)
+        (tmp_path / "pack.key").write_text(KEY.hex())
+        os.chmod(tmp_path / "pack.key", 0o600)
+        robots = "".join('[[robots]]\nid = %d\nbody = "robot%d"\naddress = "127.0.0.1"\nport = %d\n'
+                         % (i, i, s.getsockname()[1]) for i, s in enumerate(sinks))
+        cfg = tmp_path / "pack.toml"
+        cfg.write_text('[pack]\npreset = "paper-sim"\nkey_file = "%s"\nrate_hz = 50\n'
+                       '[mocap]\nsource = "sim"\nscenario = "balance"\n'
+                       '[load]\ncorners = ["corner0", "corner1", "corner2"]\n%s' % (tmp_path / "pack.key", robots))
+        rec = tmp_path / "s.mcap"
+        proc = subprocess.Popen([sys.executable, "-m", "host.cli", "relay", "--config", str(cfg), "--bind",
+                                 "127.0.0.1", "--no-advertise", "--record", str(rec)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t_end = time.monotonic() + 20.0
+        got = [0] * 6
+        while min(got) < 20 and time.monotonic() < t_end and proc.poll() is None:  # it runs
+            for i, s in enumerate(sinks):
+                try:
+                    s.recv(512)
+                    got[i] += 1
+                except BlockingIOError:
+                    pass
+            time.sleep(0.005)
+        assert min(got) >= 20, (got, proc.poll())
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 130, err
+        assert err.strip().endswith("pack: relay: ended by SIGTERM; every robot was sent a stop"), err
+        assert "recorded to" in out
+        for i, s in enumerate(sinks):
+            rx = wire.Receiver(KEY, i)
+            last = None
+            while True:
+                try:
+                    data = s.recv(512)
+                except BlockingIOError:
+                    break
+                kind, x = rx.decode(data)
+                if kind is not None:
+                    last = (kind, x)
+            assert last is not None and last[0] == wire.COMMAND and last[1][1] == wire.STOP, (i, last)
+        c = replay.replay_through_relay(rec, packconfig.load(cfg), KEY, speed=0)["compare"]
+        assert c["equal"], c
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        for s in sinks:
+            s.close()

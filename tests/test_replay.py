@@ -296,5 +296,12 @@ def test_a_live_natnet_session_replays_to_the_same_packets(tmp_path):
     out = rp.replay_through_relay(path, cfg, KEY, speed=0)
     c = out["compare"]
     assert out["frames"] == n_frames and c["equal"], c
+    # at the recorded pace (and faster) too: the relay decides on the recording's clock, and
+    # every frame is handed over, however the wall clock jitters
+    for speed in (1.0, 3.0):
+        out = rp.replay_through_relay(path, cfg, KEY, speed=speed)
+        assert out["frames"] == n_frames and out["superseded"] == 0 and out["compare"]["equal"], \
+            (speed, out["compare"])
+        assert out["wall_s"] > 0.8 * 1.5 / speed
     kinds = [p["type"] for g in recorded.values() for p in g]
     assert 6 * 30 <= kinds.count("measurement") <= 6 * 90 and kinds[-6:] == ["command"] * 6
