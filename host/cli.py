@@ -458,8 +458,9 @@ def do_relay(args):
             advert = mdns.register_relay(port, interfaces=None if args.bind == "0.0.0.0" else [args.bind])
         except Exception as e:  # noqa: BLE001  (no network for mDNS: the relay still runs)
             print("relay: not advertised over mDNS: %s" % e)
-    print("relay: %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d"
-          % (cfg.mode, cfg.controller, len(r.links), cfg.source, port))
+    from host.fleet.home import key_id
+    print("relay: %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d, key id %s"
+          % (cfg.mode, cfg.controller, len(r.links), cfg.source, port, key_id(key)))
     import signal
     asked = []  # the signal that asked the relay to end
 

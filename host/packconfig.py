@@ -10,7 +10,6 @@ import math
 import os
 import pathlib
 import re
-import stat
 import tomllib
 
 from shared_algo import params as algo_params
@@ -69,7 +68,8 @@ class PackConfig:
                     % default_key_file())
             raise PackConfigError("%s: pack.key_file: cannot read %s (%s); %s"
                                   % (self.path, p, e.strerror, hint)) from None
-        mode = _exposed_mode(p)
+        from host.fleet.home import exposed_mode  # noqa: PLC0415
+        mode = exposed_mode(p)
         if mode is not None:
             raise PackConfigError("%s: pack.key_file: %s is readable by others (mode %04o): chmod 600 %s"
                                   % (self.path, p, mode, p))
@@ -95,20 +95,6 @@ def default_key_file():
     $XDG_CONFIG_HOME/robotic-pack, else ~/.config/robotic-pack; host/fleet/home.py)."""
     from host.fleet import home  # noqa: PLC0415
     return home.home() / "key.hex"
-
-
-def _exposed_mode(p):
-    """The mode of file p if others (group or world) can read or write it: its mode grants it
-    and every folder above it lets them through; else None."""
-    try:
-        mode = stat.S_IMODE(p.stat().st_mode)
-        parents = [stat.S_IMODE(d.stat().st_mode) for d in p.resolve().parents]
-    except OSError:
-        return None
-    for rw, x in ((0o006, 0o001), (0o060, 0o010)):  # others, group
-        if mode & rw and all(m & x for m in parents):
-            return mode
-    return None
 
 
 _DOTTED = re.compile(r"^[0-9.]+$")

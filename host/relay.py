@@ -408,10 +408,12 @@ class Relay:
                 if sent >= 10 and lost > LOSS_WARN * sent:
                     out.append("robot %d: missed %d of the %d packets sent since the last status "
                                "(%.0f %%: WiFi?)" % (link.id, lost, sent, 100.0 * lost / sent))
-        if hz > 0 and link.sent and (age if age is not None else self.now() - link.first_sent_at) > SILENT_S:
-            out.append("robot %d: %s while it is sent %.0f packets a second (off, crashed or off the "
-                       "network?)" % (link.id, "no telemetry yet" if age is None else
-                                      "no telemetry for %.1f s" % age, hz))
+        if (self.sock is not None and hz > 0 and link.sent  # sock None: nothing really goes out
+                and (age if age is not None else self.now() - link.first_sent_at) > SILENT_S):
+            out.append("robot %d: %s while it is sent %.0f packets a second (off, crashed, off the "
+                       "network, or deployed with another pack key? compare the key id of `pack "
+                       "deploy` with the relay's)" % (link.id, "no telemetry yet" if age is None else
+                                                      "no telemetry for %.1f s" % age, hz))
         if t is not None and age is not None and age <= SILENT_S:
             mode = wire.MODE_NAMES[t["mode"]] if isinstance(t["mode"], int) else t["mode"]
             if mode != self.cfg.mode:

@@ -643,6 +643,8 @@ def _check_out_path(flag, path):
     """An output file's folder must exist (nothing is created outside what the user made)."""
     if path is None:
         return
+    if pathlib.Path(path).is_dir():
+        raise ReplayError("%s %s: is a folder; give a file name (%s/replay.json)" % (flag, path, path))
     parent = pathlib.Path(path).absolute().parent
     if not parent.is_dir():
         raise ReplayError("%s %s: no folder %s (make it first)" % (flag, path, parent))

@@ -141,6 +141,12 @@ def test_a_robot_that_does_not_answer_is_an_error_naming_it(six, tmp_path):
     assert "robot 4  no address known: NOT SENT" in r.stdout and r.returncode == 1
     assert r.stderr.startswith("pack: stop: not sent to robot 4 5: no address known")
     pack(["clear-estop"])
+    p.write_text(pack_toml(port, ADDR[:5] + ["127.0.0.99"]))
+    r = pack(["start", "--pack", str(p)])  # five refuse, one is not there
+    assert r.returncode == 1 and r.stderr.splitlines() == [
+        "pack: start: refused by robot 0 1 2 3 4 (not armed: arm it first)",
+        "pack: start: no acknowledgement from robot 5 (is it on, on the network, and deployed with "
+        "this pack's key? `pack discover`)"], r.stderr
 
 
 def test_estop_broadcast_reaches_a_robot_without_an_address(six, tmp_path):

@@ -327,3 +327,40 @@ def test_the_deploy_list_is_what_the_firmware_imports(platform, hal):
     want = {str(mods[m].relative_to(ROOT)).replace("firmware/", "") for m in seen}
     got = {b for b, _ in firmware.board_files(platform)}
     assert got == want
+
+
+@pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+def test_killing_a_stand_in_board_by_its_pid_ends_its_micropython_too(tmp_path):
+    # LAB.md starts the boards in the background: `kill PID` must not leave the robot running
+    import re
+    import signal
+    proc = subprocess.Popen([sys.executable, "-m", "host.fleet.unixboard", str(tmp_path / "board")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    child = None
+    try:
+        line = proc.stdout.readline()  # the board line comes once it serves
+        m = re.search(r"micropython pid (\d+) \(Ctrl-C or kill (\d+) ends both\)", line)
+        assert m and int(m.group(2)) == proc.pid, line
+        child = int(m.group(1))
+        os.kill(child, 0)  # it runs
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+        t_end = time.monotonic() + 5.0
+        while time.monotonic() < t_end:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
+        with pytest.raises(ProcessLookupError):
+            os.kill(child, 0)
+        child = None
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        if child is not None:
+            try:
+                os.kill(child, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -92,9 +92,10 @@ def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
     for i in range(5):
         row = rows[1 + i].split()
         assert row[:3] == [str(i), "pack-%d.local" % i, "%s:%d" % (ADDR[i], port)]
-        # id name address "<ping> ms" state fw heap "<telemetry age> ms" seen-by
+        # id name address "<ping> ms" state fw heap "<telemetry after the ping> ms" seen-by
         assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.2.0" and int(row[7]) > 10000
         assert row[-2] == "ms" and row[-1] == "mDNS"
+        assert float(row[8]) < 500.0, row  # answered with the ack, not at the next period
     assert rows[6].startswith("5   pack-5.local   -") and "no answer to mDNS" in rows[6]
     assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=1)" in r.stdout
     assert "5 of 6 robots answered" in rows[-1]
@@ -137,6 +138,8 @@ def test_robots_that_answer_but_send_no_telemetry_are_explained(tmp_path, monkey
         "[pack]\nport = 5800\n" + "".join('[[robot]]\nid = %d\naddress = "127.0.0.1"\n' % i for i in (0, 1)))
 
     class QuietLink:  # both answer the ping; neither sends telemetry here
+        tel = {}
+
         def __init__(self, key, bind):
             pass
 

@@ -203,6 +203,9 @@ def test_the_prompt_is_getpass(tmp_path, monkeypatch):
      "pack.toml: robot 5: params: toggle: unknown controller parameter 'trim_tau' (known: "),
     (("id = 5\n", "id = 5\nparams = {k1 = true}\n"),
      "pack.toml: robot[2].params: k1: must be a number, got true"),
+    # in [pack], for every robot: named there, once
+    (("port = 5800", "port = 5800\nparams = {trim_tau = 0.1}"),
+     "pack.toml: pack.params: toggle: unknown controller parameter 'trim_tau' (known: "),
     (("wifi_ssid = \"pack-lab\"", ""), "pack.toml: pack.wifi_ssid: missing"),
     (("[pack]", "[pak]"), "pack.toml: pak: unknown table"),
     (("[pack]", "[pack"), "pack.toml: not valid TOML"),

@@ -176,6 +176,13 @@ def test_a_key_others_can_read_is_refused(tmp_path):
         shared.chmod(0o755)
         key.chmod(0o600)
         assert packconfig.load(p).key() == KEY
+        # the pack commands' key (home.load_key) by the same rule: refused, then reachable only by
+        # its owner, then private itself
+        key.chmod(0o644)
+        with pytest.raises(FleetError, match=r"k.hex is readable by others \(mode 0644\)"):
+            home.load_key(key)
+        shared.chmod(0o700)
+        assert home.load_key(key) == KEY
     finally:
         shutil.rmtree(shared)
 
@@ -426,6 +433,8 @@ def test_replay_messages_and_output_paths(tmp_path):
     with pytest.raises(PackError, match=r"^--json .*x.json: no folder .*/no/such \(make it first\)$"):
         rp.do_replay(replay_args(path, "--config", tmp_path / "pack.toml", "--json", missing))
     assert not (tmp_path / "no").exists()
+    with pytest.raises(PackError, match=r"^--json .*: is a folder; give a file name \(.*/replay.json\)$"):
+        rp.do_replay(replay_args(path, "--config", tmp_path / "pack.toml", "--json", tmp_path))
     with pytest.raises(PackError, match=r"^--check: only with --through relay"):
         rp.do_replay(replay_args(path, "--through", "sim", "--check"))
     assert rp.do_replay(replay_args(path, "--config", tmp_path / "pack.toml", "--speed", "0", "--quiet",

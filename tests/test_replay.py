@@ -293,9 +293,12 @@ def test_a_live_natnet_session_replays_to_the_same_packets(tmp_path):
     recorded = rp.read_packets(path)
     n_frames = max(recorded)
     assert n_frames > 100 and rec.counts["/relay/status"] >= 1
-    out = rp.replay_through_relay(path, cfg, KEY, speed=0)
+    lines = []
+    out = rp.replay_through_relay(path, cfg, KEY, speed=0, print_fn=lines.append)
     c = out["compare"]
     assert out["frames"] == n_frames and c["equal"], c
+    # nothing is sent (no sock), so no robot answers: not a silent robot to warn of
+    assert lines and not [ln for ln in lines if "no telemetry" in ln], lines
     # at the recorded pace (and faster) too: the relay decides on the recording's clock, and
     # every frame is handed over, however the wall clock jitters
     for speed in (1.0, 3.0):

@@ -76,7 +76,13 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
             rid, " (and no answer to the broadcast)" if broadcast else ""))
     if ln.broadcast_error:
         out("  broadcast %s:%d  NOT SENT: %s" % (broadcast + (ln.broadcast_error,)))
-    reasons = ["robot %d: %s" % (rid, unsent[rid]) for rid in sorted(unsent)]
+    why = {}  # reason -> the refusing robots
+    for rid in sorted(r for r in acks if acks[r].result not in (None, "ok")):
+        why.setdefault(why_refused(tel.get(rid)), []).append(str(rid))
+    # every robot that did not do it is on the last lines: the refusing ones, then the unheard
+    reasons = (["refused by " + "; ".join("robot %s %s" % (" ".join(rids), reason)
+                                          for reason, rids in why.items())] if why else [])
+    reasons += ["robot %d: %s" % (rid, unsent[rid]) for rid in sorted(unsent)]
     if name == "estop":
         late = [r for r in acks if acks[r].result is not None and acks[r].ms > ESTOP_WITHIN_MS]
         ok = [r for r in acks if acks[r].result is not None and acks[r].ms <= ESTOP_WITHIN_MS]
@@ -96,16 +102,13 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
         if not silent:
             raise FleetError(reasons, hint="fix the address in the pack file, or run `pack discover`")
         raise FleetError(reasons + ["no acknowledgement from robot %s" % " ".join(map(str, silent))],
-                         hint="is it on and on the network? `pack discover`")
+                         hint="%s on, on the network, and deployed with this pack's key? `pack discover`"
+                         % ("is it" if len(silent) == 1 else "are they"))
     elif missing:
-        raise FleetError("not sent to robot %s: no address known" % " ".join(map(str, missing)),
+        raise FleetError(reasons + ["not sent to robot %s: no address known" % " ".join(map(str, missing))],
                          hint="add address = \"host\" to its [[robot]], or run `pack discover`")
-    why = {}  # reason -> the refusing robots
-    for rid in sorted(r for r in acks if acks[r].result not in (None, "ok")):
-        why.setdefault(why_refused(tel.get(rid)), []).append(str(rid))
-    if why:
-        raise FleetError("refused by " + "; ".join("robot %s %s" % (" ".join(rids), reason)
-                                                   for reason, rids in why.items()))
+    if reasons:
+        raise FleetError(reasons)
     return acks
 
 

@@ -1,9 +1,12 @@
 """`pack discover`: the robots on the network by their mDNS names (pack-<id>.local), each pinged
-over the wire format: id, address, state, firmware, free heap, telemetry age; and the relays
+over the wire format: id, address, state, firmware, free heap, how soon after the ping its
+telemetry came (at once since firmware 0.2); and the relays
 advertised as _pack-relay._udp. What it finds is kept in known.json for the pack commands.
 
     pack discover [--pack pack.toml] [--timeout-s 2] [--mdns-interface 127.0.0.1]
 """
+import time
+
 from host.fleet import home, known, packfile
 from host.fleet.errors import FleetError
 from host.fleet.link import Link
@@ -22,12 +25,14 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
     rows = {}
     if robots:
         with Link(key, bind) as ln:
+            t0 = time.monotonic()
             acks = ln.command(robots, wire.PING, deadline_s=1.0, resend_s=0.1)
-            tel = ln.telemetry([r for r in acks if acks[r].result], 0.5)
-        for rid, a in acks.items():
-            rows[rid] = (a, tel.get(rid))
+            ln.telemetry([r for r in acks if acks[r].result], 0.5)
+            for rid, a in acks.items():  # (ms from the ping to its telemetry, the telemetry)
+                t = ln.tel.get(rid)
+                rows[rid] = (a, None if t is None else ((t[0] - t0) * 1000.0, t[1]))
     out("%-3s %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
-        "id", "name", "address", "ping", "state", "fw", "free heap", "tel age", "seen by"))
+        "id", "name", "address", "ping", "state", "fw", "free heap", "tel", "seen by"))
     answered = {}
     quiet = []  # answered the ping, sent us no telemetry
     for rid in pack.ids():
@@ -49,10 +54,10 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
             out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
                 rid, name, addr, "%.1f ms" % a.ms, "?", "?", "?", "none", how))
             continue
-        age, x = t
+        after_ms, x = t
         out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
             rid, name, addr, "%.1f ms" % a.ms, wire.STATE_NAMES[x["state"]],
-            "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.0f ms" % (age * 1000), how))
+            "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.1f ms" % after_ms, how))
     if quiet:  # firmware 0.2 answers a ping with telemetry; before, it went to a driving relay
         out("robot(s) %s answered but sent no telemetry here: firmware before 0.2 sends it to "
             "the relay while one drives them (`pack deploy` brings 0.2), or it was lost"

@@ -88,9 +88,26 @@ def write_secret(path, text):
     os.replace(tmp, path)
 
 
+def exposed_mode(p):
+    """The mode of file p if others (group or world) can read or write it: its mode grants it
+    and every folder above it lets them through; else None. (A 0644 key inside the 0700 pack
+    home is out of their reach; the same key in /tmp is not.)"""
+    p = pathlib.Path(p)
+    try:
+        mode = stat.S_IMODE(p.stat().st_mode)
+        parents = [stat.S_IMODE(d.stat().st_mode) for d in p.resolve().parents]
+    except OSError:
+        return None
+    for rw, x in ((0o006, 0o001), (0o060, 0o010)):  # others, group
+        if mode & rw and all(m & x for m in parents):
+            return mode
+    return None
+
+
 def check_private(path):
-    mode = stat.S_IMODE(os.stat(path).st_mode)
-    if mode & 0o077:
+    """The one rule for secrets, the relay's as the pack commands': others must not reach it."""
+    mode = exposed_mode(path)
+    if mode is not None:
         raise FleetError("%s is readable by others (mode %04o)" % (path, mode),
                          hint="chmod 600 %s" % path)
 

@@ -179,9 +179,10 @@ def load(path):
     return Pack(path, name, broadcast, defaults, out)
 
 
-def check_config(cfg, where, key_path):
+def check_config(cfg, where, key_path, params_where=None):
     """The firmware's own check of a robot config (ESP32 rules), and of its params as the robot
-    makes its controller (firmware/app.py) -> [error lines]."""
+    makes its controller (firmware/app.py) -> [error lines]. params_where: where the params
+    came from, if not the robot's own entry ("pack.toml: pack.params")."""
     fw = firmware.fwconfig()
     raw = dict(cfg, key_file=str(key_path))
     got, errors = fw.check(raw, where, firmware.esp32_hal())
@@ -189,5 +190,5 @@ def check_config(cfg, where, key_path):
         try:
             params_for(got["controller"], got["preset"], got["params"])
         except ValueError as e:
-            errors.append("%s: params: %s: %s" % (where, got["controller"], e))
+            errors.append("%s: %s: %s" % (params_where or where + ": params", got["controller"], e))
     return errors

@@ -88,7 +88,11 @@ def check_all(pack, ssid, password):
         errors = []
         for r in pack.robots:
             cfg = pack.config(r["id"], ssid, password)
-            errors += packfile.check_config(cfg, "%s: robot %d" % (pack.path, r["id"]), key_path)
+            inherited = "params" in pack.defaults and r["fields"].get("params") is pack.defaults["params"]
+            for e in packfile.check_config(cfg, "%s: robot %d" % (pack.path, r["id"]), key_path,
+                                           "%s: pack.params" % pack.path if inherited else None):
+                if e not in errors:  # a [pack] field wrong for every robot: said once
+                    errors.append(e)
     if errors:
         raise FleetError(errors)
 

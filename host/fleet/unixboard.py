@@ -138,9 +138,17 @@ def main(argv=None):
     ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
     args = ap.parse_args(argv)
     os.makedirs(args.folder, exist_ok=True)
+
+    def end(signum, frame):  # `kill PID`, a closed terminal: end as Ctrl-C does, board and all
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, end)
     with UnixBoard(args.folder, heap=args.heap) as b:
-        print("board %s at %s (Ctrl-C ends); e.g. pack deploy --port %s --robot-id 0 --resume"
-              % (args.folder, b.url, b.url), flush=True)
+        print("board %s at %s, micropython pid %d (Ctrl-C or kill %d ends both); e.g. pack deploy "
+              "--port %s --robot-id N --resume [--mpy]" % (args.folder, b.url, b.proc.pid, os.getpid(), b.url),
+              flush=True)
         try:
             while b.alive():
                 time.sleep(0.2)
