@@ -386,10 +386,13 @@ class Relay:
             link.sent_times = [t for t in link.sent_times if t >= cut]
             hz = len(link.sent_times) / window_s
             age = None if link.telemetry_at is None else now - link.telemetry_at
-            missed = link.telemetry["missed"] if link.telemetry is not None else None
+            t = link.telemetry
+            state = None
+            if t is not None:
+                state = wire.STATE_NAMES[t["state"]] if isinstance(t["state"], int) else t["state"]
             out["robots"].append({"id": link.id, "packet_hz": hz, "sent": link.sent, "stops": link.stops,
                                   "telemetry_age_s": age, "stopped_for": link.stopped_for,
-                                  "missed": missed})
+                                  "missed": None if t is None else t["missed"], "state": state})
             if self.pack_stop is None and link.stopped_for is None and self.frames and hz < self.cfg.min_packet_hz:
                 out["warnings"].append("robot %d: packet rate %.0f Hz is below %.0f Hz"
                                        % (link.id, hz, self.cfg.min_packet_hz))
@@ -444,9 +447,11 @@ def status_line(s):
         parts.append("route %.1f m round %d (plan %d)" % (r["length_m"], r["round"], r["plans"]))
     for r in s["robots"]:
         age = "-" if r["telemetry_age_s"] is None else "%.1fs" % r["telemetry_age_s"]
-        parts.append("r%d %2.0fHz tel %s%s%s" % (r["id"], r["packet_hz"], age,
-                                                 " missed %d" % r["missed"] if r.get("missed") else "",
-                                                 " stopped" if r.get("stopped_for") else ""))
+        state = r.get("state")  # the robot's own, from its telemetry: shown unless it runs
+        parts.append("r%d %2.0fHz tel %s%s%s%s" % (r["id"], r["packet_hz"], age,
+                                                   " [%s]" % state if state and state != "running" else "",
+                                                   " missed %d" % r["missed"] if r.get("missed") else "",
+                                                   " stopped" if r.get("stopped_for") else ""))
     line = " | ".join(parts)
     if s["pack_stop"]:
         line += " | STOPPED: " + s["pack_stop"]

@@ -472,7 +472,7 @@ def test_natnet_source_names_the_bodies_of_its_model_definitions():
 
 # ---- a robot that has gone silent, or runs the other mode ------------------------------------
 def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=None, seconds=2.0,
-                              missed_of=lambda i, k: 0):
+                              missed_of=lambda i, k: 0, state_of=lambda i: 2):
     """Drive a relay (fake clock, 100 Hz frames) whose robots answer with telemetry in their own
     mode; robot k falls silent after silent_after[k] seconds; robot i's telemetry at tick k
     reports missed_of(i, k) missed. Returns the last status line."""
@@ -489,7 +489,7 @@ def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=
         for i in range(6):
             if clock[0] < silent_after.get(i, 1e9) and k % 5 == 0:
                 mode = wire.MODE_NAMES.index(robot_mode_of(i))
-                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, 2, mode, (0.0, 0.0, 0.0), 1, k, 0,
+                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, state_of(i), mode, (0.0, 0.0, 0.0), 1, k, 0,
                                                         missed_of(i, k), 0, (1, 0, 0), 40000, 800)))
         if k % 100 == 99:
             line = rl.status_line(r.status(1.0))
@@ -513,6 +513,14 @@ def test_a_robot_that_misses_many_packets_is_warned_of(tmp_path):
         in line, line
     assert "robot 2: missed" not in line and "robot 3: missed" not in line
     assert " tel 0.0s missed 59 | r2 " in line and " tel 0.0s missed 5 | r3 " in line, line
+
+
+def test_the_status_line_shows_a_robot_that_does_not_run(tmp_path):
+    # the robots' own states, from their telemetry: an estopped or idle robot ignores the relay
+    line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard",
+                                     state_of=lambda i: {1: 4, 3: 0}.get(i, 2))
+    assert "| r1 100Hz tel 0.0s [estop] |" in line and "| r3 100Hz tel 0.0s [idle] |" in line, line
+    assert "| r0 100Hz tel 0.0s |" in line, line  # running: the normal case, not shown
 
 
 def test_a_robot_in_the_other_mode_is_warned_of(tmp_path):
