@@ -96,8 +96,8 @@ class Push:
         elif self.t_end is not None and self.last_above >= self.t_end:
             stays = None
         else:
-            stays = self.last_above + dt - self.t_push
-        first = None if self.first_below is None else self.first_below - self.t_push
+            stays = round(self.last_above + dt - self.t_push, 9)  # whole ticks, without float dust
+        first = None if self.first_below is None else round(self.first_below - self.t_push, 9)
         if self.last_above is None:
             first = 0.0
         return {"push_applied": True, "push_t_s": self.t_push, "pushed": self.moved,
@@ -302,6 +302,8 @@ def table(rep):
             rc = r.get("recovery_s", {})
             line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
         lines.append(line)
+    if "oracle" not in rep["controllers"]:
+        lines.append("no ratios: `oracle` is not among --controllers (the ratios are to it)")
     lines.append("b: time to below %g deg [s], the first tick below (-: the median or p95 trial never got "
                  "there); s: time after which it stays "
                  "below [s]; xo: median over the oracle's (xo.b.95%%: its 95%% interval, paired "

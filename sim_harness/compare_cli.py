@@ -38,6 +38,8 @@ def do_compare(args):
     for c in controllers:
         if c not in known:
             raise PackError("--controllers: unknown controller %r (known: %s)" % (c, ", ".join(known)))
+        if controllers.count(c) > 1:
+            raise PackError("--controllers: %r is given twice (its trials would be the same)" % c)
     for p in placements:
         if p not in PLACEMENTS:
             raise PackError("--placement: unknown placement %r (known: %s)" % (p, ", ".join(PLACEMENTS)))

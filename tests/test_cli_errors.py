@@ -49,6 +49,7 @@ def one_line_error(capsys, argv, command, *needles):
     (["compare", "--seed", "-3"], "--seed"),
     (["compare", "--controllers", ","], "--controllers: empty list"),
     (["courses", "--controllers", ","], "--controllers: empty list"),
+    (["compare", "--controllers", "oracle,trim,oracle"], "--controllers: 'oracle' is given twice"),
     (["courses", "--seed", "-3"], "--seed"),
     # the host-only oracles level the load where it stands: no goal, no obstacles
     (["courses", "--controllers", "trim,oracle"],

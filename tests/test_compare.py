@@ -139,6 +139,9 @@ def test_compare_grid_and_table():
             assert c["ratio_crossed_to_oracle"] == 1.0
     text = compare.table(rep)
     assert text.count("\n") == len(rep["cells"]) + 1 and "oracle" in text
+    rep2 = compare.run_compare(["trim"], 2, seed=2, workers=1, horizon_s=1.0, progress=False)
+    assert rep2["cells"][0]["ratio_below_to_oracle"] is None
+    assert "no ratios: `oracle` is not among --controllers" in compare.table(rep2)
     with pytest.raises(ValueError):
         compare.run_compare(["toggle", "nope"], 1, progress=False)
 
