@@ -31,7 +31,7 @@
 #   tuning seed 1001, 2 mm noise, 10% loss). The repulsion still grows as 1 / clearance^2 and
 #   wins near contact; the clearance at which it balances a full-speed balancing term falls from
 #   6.3 to 3.7 cm.
-# What is left to the oracle (about 1.3x on `nominal`): trim's worst agent already goes straight
+# What is left to the oracle (1.39x on `nominal`, docs/RESULTS.md): trim's worst agent goes straight
 # at full speed (its travel to the 2-degree line is v_max times the time, to 0.5%, in 99% of
 # trials); the level pose it arrives at needs a larger worst move than the oracle's min-max
 # pose (median 1.48x). Getting there needs the two agents of a node to move unequally, by how
