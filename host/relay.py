@@ -27,7 +27,7 @@ from shared_algo.params import N_AGENTS, geometry
 from shared_algo.sensing import Measurement, PackState, sense
 
 SILENT_S = 1.0        # a robot sent packets but silent this long (no telemetry) is warned of
-LOSS_WARN = 0.1       # a robot that missed more than this share of the window's packets is warned of
+LOSS_WARN = 0.1       # a robot that lost more than this share of the packets sent to it is warned of
 REPLAN_S = 1.0        # route "planned": replanned at most this often ...
 REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
 MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
@@ -73,7 +73,8 @@ class RobotLink:
         self.sent_times = []  # send times in the last status window [s]
         self.stopped_for = None  # why this robot was sent a stop, while it lasts
         self.first_sent_at = None  # when the relay first sent it a packet [s]
-        self.loss_mark = None  # (packets sent, the robot's missed count) at the last status
+        self.sent_at_telemetry = 0  # packets sent when its newest telemetry came
+        self.loss_mark = None  # (sent_at_telemetry, the robot's rx count) at the last status
 
 
 class Relay:
@@ -340,6 +341,7 @@ class Relay:
             for link in self.links:
                 if link.id == sender:
                     link.telemetry = x
+                    link.sent_at_telemetry = link.sent
                     link.telemetry_at = self.now()
                     link.telemetry_count += 1
             if self.recorder is not None:
@@ -401,16 +403,20 @@ class Relay:
 
     def _robot_warnings(self, link, hz, age):
         """A robot that has gone silent, that runs the other mode (it ignores our packets), or
-        that misses many of them (its telemetry's missed count against the packets sent)."""
+        that does not receive many of them: between two of its telemetry packets the relay sent
+        it N, and its rx count grew by fewer (long outages too, which its `missed` count, gaps
+        of up to 30, does not see)."""
         out = []
         t = link.telemetry
         if t is not None:
-            mark, link.loss_mark = link.loss_mark, (link.sent, t["missed"])
+            mark, link.loss_mark = link.loss_mark, (link.sent_at_telemetry, t["rx"])
             if mark is not None:
-                sent, lost = link.sent - mark[0], t["missed"] - mark[1]  # a restarted robot: < 0
+                sent = link.sent_at_telemetry - mark[0]
+                lost = sent - (t["rx"] - mark[1])  # a restarted robot's count went back: < 0
                 if sent >= 10 and lost > LOSS_WARN * sent:
-                    out.append("robot %d: missed %d of the %d packets sent since the last status "
-                               "(%.0f %%: WiFi?)" % (link.id, lost, sent, 100.0 * lost / sent))
+                    out.append("robot %d: received %d of the %d packets sent to it since the last "
+                               "status (%.0f %% lost: WiFi?)" % (link.id, sent - lost, sent,
+                                                                 100.0 * lost / sent))
         if (self.sock is not None and hz > 0 and link.sent  # sock None: nothing really goes out
                 and (age if age is not None else self.now() - link.first_sent_at) > SILENT_S):
             out.append("robot %d: %s while it is sent %.0f packets a second (off, crashed, off the "

@@ -472,10 +472,11 @@ def test_natnet_source_names_the_bodies_of_its_model_definitions():
 
 # ---- a robot that has gone silent, or runs the other mode ------------------------------------
 def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=None, seconds=2.0,
-                              missed_of=lambda i, k: 0, state_of=lambda i: 2):
+                              missed_of=lambda i, k: 0, state_of=lambda i: 2, received_of=lambda i, k: k):
     """Drive a relay (fake clock, 100 Hz frames) whose robots answer with telemetry in their own
     mode; robot k falls silent after silent_after[k] seconds; robot i's telemetry at tick k
-    reports missed_of(i, k) missed. Returns the last status line."""
+    reports received_of(i, k) received (the relay sends one packet a tick) and missed_of(i, k)
+    missed. Returns the last status line."""
     cfg = packconfig.load(cfg_with(tmp_path, 'mode = "onboard"', 'mode = "%s"' % relay_mode))
     ax, ay, hd, nodes = start()
     clock = [0.0]
@@ -489,7 +490,8 @@ def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=
         for i in range(6):
             if clock[0] < silent_after.get(i, 1e9) and k % 5 == 0:
                 mode = wire.MODE_NAMES.index(robot_mode_of(i))
-                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, state_of(i), mode, (0.0, 0.0, 0.0), 1, k, 0,
+                r.on_datagram(bytes(robots[i].telemetry(wire.HOST, state_of(i), mode, (0.0, 0.0, 0.0), 1,
+                                                        received_of(i, k), 0,
                                                         missed_of(i, k), 0, (1, 0, 0), 40000, 800)))
         if k % 100 == 99:
             line = rl.status_line(r.status(1.0))
@@ -503,16 +505,28 @@ def test_a_robot_that_goes_silent_is_warned_of(tmp_path):
 
 
 def test_a_robot_that_misses_many_packets_is_warned_of(tmp_path):
-    # robot 1 misses a fifth of what it is sent (its telemetry's missed count), robot 2 one in
-    # fifty, robot 3 restarted (its count went back to 0): only robot 1 is warned of
+    # robot 1 receives four in five of the packets sent to it (its telemetry's rx count), robot 2
+    # 49 in 50, robot 3 restarted (its counts went back to 0): only robot 1 is warned of; the
+    # robots' own missed counts are shown
+    def received_of(i, k):
+        return {1: k - k // 5, 2: k - k // 50, 3: k if k < 120 else k - 120}.get(i, k)
+
     def missed_of(i, k):
-        return {1: k // 5, 2: k // 50, 3: 500 if k < 120 else 0}.get(i, 0)
+        return {1: k // 5, 2: k // 50}.get(i, 0)
     line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard", seconds=3.0,
-                                     missed_of=missed_of)
-    assert "WARNING: robot 1: missed 20 of the 100 packets sent since the last status (20 %: WiFi?)" \
-        in line, line
-    assert "robot 2: missed" not in line and "robot 3: missed" not in line
+                                     missed_of=missed_of, received_of=received_of)
+    assert ("WARNING: robot 1: received 80 of the 100 packets sent to it since the last status "
+            "(20 % lost: WiFi?)") in line, line
+    assert "robot 2: received" not in line and "robot 3: received" not in line
     assert " tel 0.0s missed 59 | r2 " in line and " tel 0.0s missed 5 | r3 " in line, line
+
+
+def test_a_long_outage_is_a_loss_too(tmp_path):
+    # 40 packets in a row lost (more than the 30 `missed` counts): the rx count still shows it
+    line = _run_relay_with_telemetry(tmp_path, "onboard", lambda i: "onboard", seconds=2.0,
+                                     received_of=lambda i, k: k - 40 if i == 4 and k >= 140 else k)
+    assert "WARNING: robot 4: received 60 of the 100 packets sent to it since the last status " \
+        "(40 % lost: WiFi?)" in line, line
 
 
 def test_the_status_line_shows_a_robot_that_does_not_run(tmp_path):
