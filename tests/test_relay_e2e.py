@@ -11,6 +11,18 @@ from sim_harness.fake_motive import FakeMotive
 KEY = bytes(range(7, 39))
 
 
+def received(sink, robot):
+    """Every datagram waiting at a robot's stand-in socket, decoded: [(kind, x)]."""
+    rx = wire.Receiver(KEY, robot)
+    out = []
+    while True:
+        try:
+            data = sink.recv(512)
+        except BlockingIOError:
+            return out
+        out.append(rx.decode(data))
+
+
 def test_pack_relay_end_to_end(tmp_path, capsys):
     sc = scenario.load("balance")
     run = runner.run(sc, horizon_s=2.0)
@@ -39,16 +51,9 @@ def test_pack_relay_end_to_end(tmp_path, capsys):
         assert 100 <= mocap_hz <= 140, out  # fake Motive serves 120 Hz
         assert len(robot_hz) == 6 and all(45 <= r <= 55 for r in robot_hz), out  # rate_hz = 50
         for i, s in enumerate(sinks):
-            rx = wire.Receiver(KEY, i)
-            kinds = []
-            while True:
-                try:
-                    data = s.recv(512)
-                except BlockingIOError:
-                    break
-                kind, x = rx.decode(data)
-                assert kind is not None, x
-                kinds.append(kind)
+            got = received(s, i)
+            assert all(kind is not None for kind, _ in got), got
+            kinds = [kind for kind, _ in got]
             n = kinds.count(wire.MEASUREMENT)
             assert 50 <= n <= 90, (i, n)  # 50 Hz for 1.5 s, each only to its own robot
             assert kinds[-1] == wire.COMMAND  # the relay stops every robot when it ends
@@ -102,16 +107,8 @@ def test_kill_ends_the_relay_between_frames_and_stops_every_robot(tmp_path):
         assert err.strip().endswith("pack: relay: ended by SIGTERM; every robot was sent a stop"), err
         assert "recorded to" in out
         for i, s in enumerate(sinks):
-            rx = wire.Receiver(KEY, i)
-            last = None
-            while True:
-                try:
-                    data = s.recv(512)
-                except BlockingIOError:
-                    break
-                kind, x = rx.decode(data)
-                if kind is not None:
-                    last = (kind, x)
+            got = [p for p in received(s, i) if p[0] is not None]
+            last = got[-1] if got else None
             assert last is not None and last[0] == wire.COMMAND and last[1][1] == wire.STOP, (i, last)
         c = replay.replay_through_relay(rec, packconfig.load(cfg), KEY, speed=0)["compare"]
         assert c["equal"], c
