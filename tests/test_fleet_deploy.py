@@ -162,8 +162,9 @@ def test_the_self_test_makes_the_robots_controller(lab, tmp_path):
     # robot 1 runs trim: compiled from source on an 87 KB board the firmware imports, but trim's
     # module does not fit; the self-test makes the controller as the app will, so the deploy
     # says so (with the hint) instead of leaving a robot that crashes at boot. As .mpy it fits.
-    # (The window is narrow, and moves as the firmware grows: measured at CI's checkout path and
-    # here, 84 to 90 KB pass, at 83 KB the app's own import fails, at 91 KB trim's compile fits.)
+    # (The window is narrow, and moves as the firmware grows: session 5, at CI's checkout path
+    # and here, 84 to 90 KB passed; with firmware 0.2, 85 to 90 KB pass, 84 KB fails (the app's
+    # own import; 83 KB, oddly, passes: the heap is not monotone), at 91 KB trim's compile fits.)
     env, port = lab
     with UnixBoard(board_from(tmp_path, name="src"), heap="87K") as b:
         r = pack(["deploy", "--port", b.url, "--robot-id", "1", "--resume"], env)
