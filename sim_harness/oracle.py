@@ -98,7 +98,7 @@ def _closest(px, py, ux, uy, s_end):
     return math.hypot(px + s * ux, py + s * uy)
 
 
-def path_clearance(ax, ay, tx, ty, radius, mode="together"):
+def path_clearance(ax, ay, tx, ty, radius, mode="each"):
     """Smallest footprint-to-footprint distance [m] of any two agents while all move straight
     from (ax, ay) to (tx, ty): "together", all arriving together (positions a + s (t - a), s in
     [0, 1]); "each", all at one speed, each stopping at its target (positions a + min(s, d) u,
