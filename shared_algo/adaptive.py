@@ -31,11 +31,21 @@
 #   tuning seed 1001, 2 mm noise, 10% loss). The repulsion still grows as 1 / clearance^2 and
 #   wins near contact; the clearance at which it balances a full-speed balancing term falls from
 #   6.3 to 3.7 cm.
-# What is left to the oracle (1.39x on `nominal`, docs/RESULTS.md): trim's worst agent goes straight
-# at full speed (its travel to the 2-degree line is v_max times the time, to 0.5%, in 99% of
-# trials); the level pose it arrives at needs a larger worst move than the oracle's min-max
-# pose (median 1.48x). Getting there needs the two agents of a node to move unequally, by how
-# the load tilts across their node, which their node's height alone does not tell.
+# - the nudge (trim_nudge): an agent whose node comes level at the goal after an error over
+#   3 z_tol moves towards the load centre (its Measurement's centre_dx/dy, not only the rod
+#   angle) at trim_speed for trim_nudge seconds. The oracle gains by sliding the load towards
+#   the corner still high, which comes down as its agents stay put; which way that is, a
+#   corner's own height does not tell. But the corners that are level first push their corner
+#   towards the centre, and of two of them the sideways parts cancel against the edge between
+#   them: what is left slides the load towards the third, whichever it is. Tuning seed 1001
+#   (400 trials, 2 mm noise, 10 % loss, `nominal`): median crossing of 2 degrees 0.468 -> 0.448 s;
+#   held out, seeds 1-3, 1,000 trials: 1.39 -> 1.34 times the oracle's (docs/RESULTS.md).
+#   Only at the goal (the field's stop band): while carrying, it cost courses (seeds 1-3: 171 of
+#   180 against 173). Each parameter is an attribute of its own name (self.trim_speed ...):
+#   fewer names, and trim still compiles from source within the 64 KB test heap.
+# What is left to the oracle: trim's worst agent goes straight at full speed (its travel to the
+# 2-degree line is v_max times the time, to 0.5%, in 99% of trials); the level pose it arrives
+# at needs a larger worst move than the oracle's min-max pose (median 1.48x).
 # Tried and left out (no gain on the tuning seed): a height filter (it lags a node that falls
 # because the partner is held back by an obstacle, and the pack then failed the obstacle course),
 # a dither (one step's dither displacement is far below the noise), a drift term for the others,
@@ -62,6 +72,8 @@ DEFAULTS = {
     "trim_jump": 0.02,      # a height change this far from the prediction is not own doing [m]
     "trim_rest": 0.5,       # rest once |err| < trim_rest * z_tol ...
     "trim_wake": 1.0,       # ... and move again once |err| > trim_wake * z_tol
+    "trim_nudge": 0.2,      # level at the goal after an error over 3 z_tol: this long [s] at
+                            # trim_speed towards the load centre (0: never; see step)
     "hold_s": 0.25,         # a robot holds its last velocity this long without a packet [s]
     "trim_sideways": 1.0,   # share of an obstacle's push against the goal turned sideways
     "trim_contact": 0.02,   # ... except within this clearance [m], where Eq. 6's push holds
@@ -91,34 +103,15 @@ class TrimController(ToggleController):
 
     def set_params(self, p):
         ToggleController.set_params(self, p)
-        def get(k):
-            return p.get(k, DEFAULTS[k])
-        self.speed = get("trim_speed")
-        self.weight = get("trim_weight")
-        self.tau = get("trim_tau")
-        self.lam = get("trim_forget")
-        self.g0 = get("trim_prior")
-        self.w0 = get("trim_prior_w")
-        self.gmin = get("trim_gmin")
-        self.gflip = get("trim_flip")
-        self.gback = get("trim_back")
-        self.evidence = get("trim_evidence")
-        self.jump = get("trim_jump")
-        self.hold = get("hold_s")
-        self.sideways = get("trim_sideways")
-        self.contact = get("trim_contact")
-        self.turn_clear = get("trim_turn_clear")
-        self.null_band = get("trim_null_band")
-        self.spread_band = get("trim_spread_band")
-        self.spread_rad = math.radians(get("trim_spread_deg"))
-        self.spread_gain = get("trim_spread_gain")
-        self.spread_speed = get("trim_spread_speed")
-        self.rest_tol = get("trim_rest") * self.z_tol
-        self.wake_tol = get("trim_wake") * self.z_tol
+        for k in DEFAULTS:  # self.trim_speed ... : each parameter under its own name
+            setattr(self, k, p.get(k, DEFAULTS[k]))
+        self.spread_rad = math.radians(self.trim_spread_deg)
+        self.rest_tol = self.trim_rest * self.z_tol
+        self.wake_tol = self.trim_wake * self.z_tol
 
     def reset(self):
         ToggleController.reset(self)
-        self.g = self.g0
+        self.g = self.trim_prior
         self.sxx = 0.0  # forgetting sums of ds^2 and ds * dz
         self.sxy = 0.0
         self.t_prev = 0.0
@@ -127,23 +120,25 @@ class TrimController(ToggleController):
         self.vx = self.vy = 0.0  # last command less its goal term [m/s]
         self.ux = self.uy = 0.0  # unit vector to the node projection at the last command
         self.jumps = 0
+        self.armed = False  # an error over 3 z_tol was seen: the next arrival at rest nudges
+        self.nudge_t = -1.0  # nudging towards the load centre until this time [s]
 
     def _learn(self, z, t):
         gap = t - self.t_prev
-        if gap > self.hold:
-            gap = self.hold
+        if gap > self.hold_s:
+            gap = self.hold_s
         elif gap < 0.0:
             gap = 0.0
         ds = (self.vx * self.ux + self.vy * self.uy) * gap
         dz = z - self.prev_z
-        if abs(dz - self.g * ds) > self.jump:  # pushed, or the load moved on its own
+        if abs(dz - self.g * ds) > self.trim_jump:  # pushed, or the load moved on its own
             self.sxx = self.sxy = 0.0
             self.jumps += 1
             return
-        lam = self.lam
+        lam = self.trim_forget
         self.sxx = lam * self.sxx + ds * ds
         self.sxy = lam * self.sxy + ds * dz
-        self.g = (self.sxy + self.w0 * self.g0) / (self.sxx + self.w0)
+        self.g = (self.sxy + self.trim_prior_w * self.trim_prior) / (self.sxx + self.trim_prior_w)
 
     def step(self, m):
         z = m.node_z
@@ -154,19 +149,24 @@ class TrimController(ToggleController):
         self.t_prev = m.t
         g = self.g
         if self.lifts > 0:
-            if g < -self.gflip and self.sxx > self.evidence:
+            if g < -self.trim_flip and self.sxx > self.trim_evidence:
                 self.lifts = -1
                 self.flips += 1
-        elif g > -self.gback:
+        elif g > -self.trim_back:
             self.lifts = 1
             self.flips += 1
         err = self.node_z - z
         aerr = abs(err)
+        if aerr > 3.0 * self.z_tol:
+            self.armed = True
         if self.resting:
             if aerr > self.wake_tol:
                 self.resting = False
         elif aerr < self.rest_tol:
             self.resting = True
+            if self.armed:
+                self.armed = False
+                self.nudge_t = m.t + self.trim_nudge
         bx = m.node_dx
         by = m.node_dy
         bd = math.sqrt(bx * bx + by * by)
@@ -182,17 +182,17 @@ class TrimController(ToggleController):
         if not self.resting:
             want = 1 if err > 0.0 else -1
             ga = g * self.lifts
-            if ga < self.gmin:
-                ga = self.gmin
-            u = err / (ga * self.tau)  # own inward speed for a rise of err / tau [m/s]
-            sp = self.speed
+            if ga < self.trim_gmin:
+                ga = self.trim_gmin
+            u = err / (ga * self.trim_tau)  # own inward speed for a rise of err / tau [m/s]
+            sp = self.trim_speed
             if u > sp:
                 u = sp
             elif u < -sp:
                 u = -sp
             u *= self.lifts
             self.delta = 1 if u > 0.0 else -1
-            w = self.weight * u
+            w = self.trim_weight * u
             bvx = w * bx
             bvy = w * by
         sx, sy = self._spread(m)
@@ -203,6 +203,13 @@ class TrimController(ToggleController):
             if r > 1.0:
                 vx = self.gvx + (vx - self.gvx) / r
                 vy = self.gvy + (vy - self.gvy) / r
+        if self.at_rest and m.t < self.nudge_t:  # level at the goal, just arrived: nudge
+            cx = m.centre_dx - m.node_dx  # own node -> load centre
+            cy = m.centre_dy - m.node_dy
+            d = math.sqrt(cx * cx + cy * cy)
+            if d > 1e-9:
+                d = min(self.trim_speed, self.v_max) / d
+                vx, vy = self._compression_rule(m, d * cx, d * cy)
         self.vx = vx - self.gvx
         self.vy = vy - self.gvy
         self.ux = bx
@@ -230,7 +237,7 @@ class TrimController(ToggleController):
             return 0.0, 0.0
         phi = math.atan2(ux * ry - uy * rx, ux * rx + uy * ry)  # own angle off the radial line
         w = 1.0
-        if rd * self.side * math.sin(phi) >= self.spread_band:  # far from own line: only while
+        if rd * self.side * math.sin(phi) >= self.trim_spread_band:  # far from own line: only while
             gd = math.sqrt(m.goal_dx * m.goal_dx + m.goal_dy * m.goal_dy)  # carrying, and
             if gd <= self.goal_tol:  # ramped down near the goal with the goal term
                 return 0.0, 0.0
@@ -241,11 +248,11 @@ class TrimController(ToggleController):
             e -= 2.0 * math.pi
         elif e < -math.pi:
             e += 2.0 * math.pi
-        v = self.spread_gain * e
-        if v > self.spread_speed:
-            v = self.spread_speed
-        elif v < -self.spread_speed:
-            v = -self.spread_speed
+        v = self.trim_spread_gain * e
+        if v > self.trim_spread_speed:
+            v = self.trim_spread_speed
+        elif v < -self.trim_spread_speed:
+            v = -self.trim_spread_speed
         v *= w
         return -v * ry / rd, v * rx / rd
 
@@ -263,7 +270,7 @@ class TrimController(ToggleController):
         round own node (see above) [m/s]."""
         nx, ny, dist = self._fig10_line(m)
         bd = math.sqrt(m.node_dx * m.node_dx + m.node_dy * m.node_dy)
-        band = self.null_band
+        band = self.trim_null_band
         w = 0.0
         if dist is not None and bd > 1e-9 and dist < band:
             w = 1.0 if dist <= self.margin or band <= self.margin else (band - dist) / (band - self.margin)
@@ -283,9 +290,9 @@ class TrimController(ToggleController):
                 pr = px * rx + py * ry
                 if pr > 0.0:
                     wk = w
-                    if tx * ox + ty * oy > 0.0 and c < self.turn_clear:  # towards it, near
+                    if tx * ox + ty * oy > 0.0 and c < self.trim_turn_clear:  # towards it, near
                         lo = self.min_clear
-                        wk *= 0.0 if c <= lo else (c - lo) / (self.turn_clear - lo)
+                        wk *= 0.0 if c <= lo else (c - lo) / (self.trim_turn_clear - lo)
                     px += wk * pr * (tx - rx)
                     py += wk * pr * (ty - ry)
             vx += px
@@ -304,7 +311,7 @@ class TrimController(ToggleController):
         s, c = self._push(ox, oy)
         px = -s * ox
         py = -s * oy
-        if gd <= self.goal_tol or self.sideways <= 0.0 or c <= self.contact:
+        if gd <= self.goal_tol or self.trim_sideways <= 0.0 or c <= self.trim_contact:
             return px, py, c
         ux = gx / gd  # goal direction, and lx, ly: to its left
         uy = gy / gd
@@ -312,7 +319,7 @@ class TrimController(ToggleController):
         ly = ux
         pg = px * ux + py * uy  # along the goal direction (< 0: holds the agent back)
         if pg < 0.0:
-            f = self.sideways
+            f = self.trim_sideways
             pl = px * lx + py * ly
             if abs(pl) < 0.3 * -pg:  # head on: own side of own line
                 sg = 1.0 if nx * lx + ny * ly > 0.0 else -1.0

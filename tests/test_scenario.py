@@ -128,7 +128,7 @@ def test_a_controllers_own_parameters_are_set_from_the_scenario_file(tmp_path):
     sc = scenario.load(p)
     q = sc.controller_params()
     assert q["trim_tau"] == 0.2 and q["k1"] == 0.05 and q["trim_speed"] == 0.10
-    assert make_controller("trim", 0, q).tau == 0.2
+    assert make_controller("trim", 0, q).trim_tau == 0.2
     # a misspelt one names the field and lists the real names
     p.write_text('preset = "paper-sim"\n[controller]\nname = "trim"\ntrim_tauu = 0.2\n')
     with pytest.raises(scenario.ScenarioError, match=r"controller\.trim_tauu: unknown controller parameter.*trim_tau,"):
