@@ -98,6 +98,30 @@ class TrimController(ToggleController):
 
     name = "trim"
     DEFAULTS = DEFAULTS
+    # set_params sets one attribute per DEFAULTS key, by name; for the type checker:
+    trim_speed: float
+    trim_weight: float
+    trim_tau: float
+    trim_forget: float
+    trim_prior: float
+    trim_prior_w: float
+    trim_gmin: float
+    trim_flip: float
+    trim_back: float
+    trim_evidence: float
+    trim_jump: float
+    trim_rest: float
+    trim_wake: float
+    trim_nudge: float
+    hold_s: float
+    trim_sideways: float
+    trim_contact: float
+    trim_turn_clear: float
+    trim_null_band: float
+    trim_spread_band: float
+    trim_spread_deg: float
+    trim_spread_gain: float
+    trim_spread_speed: float
     POSITIVE = ("trim_tau", "trim_gmin", "trim_forget")  # a zero divides by zero or never learns
     AT_MOST = {"trim_forget": 1.0}  # beyond 1 its sums grow without end
 

@@ -47,3 +47,10 @@ def test_cpython_only_api_is_caught(tmp_path):
     assert '"sha256" has no attribute "copy"' in out
     assert 'Unexpected keyword argument "indent"' in out
     assert "probe_robot.py:13" not in out  # ticks_ms and machine.Pin are MicroPython's
+
+
+def test_every_trim_parameter_is_declared_for_the_checker():
+    # trim sets each parameter by name (setattr, to save the robot's heap names); the class
+    # declares them so mypy still checks every use of self.trim_* against a real attribute
+    from shared_algo.adaptive import DEFAULTS, TrimController
+    assert set(TrimController.__annotations__) == set(DEFAULTS)
