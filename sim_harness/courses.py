@@ -574,8 +574,9 @@ def do_courses(args):
     known = _controller_names()
     bad = [c for c in names if c not in known]
     if bad and bad[0] in runner.controller_names():  # a host-only oracle
-        raise PackError("--controllers: %r only levels the load where it stands (no goal or obstacle "
-                        "terms): not for courses (courses run: %s)" % (bad[0], ", ".join(known)))
+        from sim_harness.oracle import LEVELS_ONLY
+        raise PackError("--controllers: %r %s: not for courses (courses run: %s)"
+                        % (bad[0], LEVELS_ONLY, ", ".join(known)))
     if bad:
         raise PackError("--controllers: unknown controller %r (known: %s)" % (bad[0], ", ".join(known)))
     if args.limit_s is not None and not args.limit_s > 0:

@@ -275,6 +275,7 @@ class Oracle:
 
 
 HOST_CONTROLLERS = {"oracle": "each", "oracle-together": "together"}  # name: motion mode
+LEVELS_ONLY = "only levels the load where it stands (no goal or obstacle terms)"  # why not with a goal
 
 
 def make_host_controller(name, sc):

@@ -169,12 +169,11 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     name = controller or sc.controller
     oracle = None
     if name not in CONTROLLERS:
-        from sim_harness.oracle import HOST_CONTROLLERS, make_host_controller
+        from sim_harness.oracle import HOST_CONTROLLERS, LEVELS_ONLY, make_host_controller
         if name in HOST_CONTROLLERS:
             if sc.goal is not None:
-                raise ValueError("%r only levels the load where it stands (no goal or obstacle terms): "
-                                 "for scenarios without a goal, such as the balance studies of pack "
-                                 "compare and pack montecarlo" % name)
+                raise ValueError("%r %s: for scenarios without a goal, such as the balance studies "
+                                 "of pack compare and pack montecarlo" % (name, LEVELS_ONLY))
             oracle = make_host_controller(name, sc)
     if oracle is None:
         controllers = [make_controller(name, i, params) for i in range(N_AGENTS)]

@@ -247,10 +247,10 @@ def _validate(sc, source):
     if sc.controller not in controller_names():
         raise ScenarioError("%s: controller.name: unknown controller %r (known: %s)"
                             % (source, sc.controller, ", ".join(controller_names())))
-    from sim_harness.oracle import HOST_CONTROLLERS
+    from sim_harness.oracle import HOST_CONTROLLERS, LEVELS_ONLY
     if sc.controller in HOST_CONTROLLERS and sc.goal is not None:
-        raise ScenarioError("%s: controller.name: %r only levels the load where it stands (no goal or "
-                            "obstacle terms), and this scenario has a [goal]" % (source, sc.controller))
+        raise ScenarioError("%s: controller.name: %r %s, and this scenario has a [goal]"
+                            % (source, sc.controller, LEVELS_ONLY))
     from host.route import ROUTES
     if sc.route not in ROUTES:
         raise ScenarioError("%s: goal.route: unknown route %r (known: %s)" % (source, sc.route, ", ".join(ROUTES)))

@@ -77,7 +77,7 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     if ln.broadcast_error:
         out("  broadcast %s:%d  NOT SENT: %s" % (broadcast + (ln.broadcast_error,)))
     why = {}  # reason -> the refusing robots
-    for rid in sorted(r for r in acks if acks[r].result not in (None, "ok")):
+    for rid in sorted(refusing):
         why.setdefault(why_refused(tel.get(rid)), []).append(str(rid))
     # every robot that did not do it is on the last lines: the refusing ones, then the unheard
     reasons = (["refused by " + "; ".join("robot %s %s" % (" ".join(rids), reason)
