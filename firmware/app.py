@@ -35,6 +35,7 @@ OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
 _POLL_MS = const(50)  # longest wait per iteration in real time (the watchdog is fed as often)
 _WDT_MS = const(2000)  # hardware watchdog timeout once armed
+_GC_MS = const(100)  # telemetry's free heap: a collection at most this often [ms, real time]
 # Controller ids on the wire (set_controller): shared_algo.controller.CONTROLLER_IDS
 
 _ticks_us = time.ticks_us
@@ -69,6 +70,8 @@ class Robot:
         self.loop_us = 0
         self.told = 0  # set_goal explained once
         self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
+        self.free = 0  # free heap right after the last collection [bytes]: telemetry's free_heap
+        self.gc_at = None  # time.ticks_ms() of that collection
         self.rx = self.tx = None
         self.ctrl = self.omni = None
         if self.id is not None and cfg.get("key") is not None:
@@ -253,6 +256,17 @@ class Robot:
             return REFUSED
         return INVALID
 
+    def free_heap(self):
+        """Free heap right after a collection, collected again when the last is _GC_MS old:
+        what is really free (gc.mem_free() alone counts garbage as used and swings by a loop's
+        allocation), at a cost of one collection a telemetry period."""
+        now = time.ticks_ms()
+        if self.gc_at is None or _ticks_diff(now, self.gc_at) >= _GC_MS:
+            gc.collect()
+            self.free = gc.mem_free()
+            self.gc_at = now
+        return self.free
+
     def telemetry(self):
         if self.peer is None:
             return
@@ -260,7 +274,7 @@ class Robot:
         self.hal.send(self.tx.telemetry(
             self.peer_id, self.state, self.mode, self.wheels,
             self.ctrl.delta if self.ctrl is not None and self.state == RUNNING else 0, rx.rx_ok, rx.rx_bad,
-            rx.missed if rx.missed > 0 else 0, self.last_ack, FW, gc.mem_free(),
+            rx.missed if rx.missed > 0 else 0, self.last_ack, FW, self.free_heap(),
             self.loop_us), self.peer)
 
     # -- the loop ------------------------------------------------------------------------------

@@ -1,23 +1,22 @@
 """Soak benchmark of the robot firmware on the MicroPython unix port (CPython; host only, not
 for the board).
 
-    python firmware/soak.py [--iterations 100000] [--heap 100K] [--obs 3] [--controller trim]
+    python firmware/soak.py [--iterations 100000] [--heap 110K] [--obs 3] [--controller trim]
                             [--mpy]
 
-Starts `micropython -X heapsize=100K firmware/main.py` with a lockstep unix config on
+Starts `micropython -X heapsize=110K firmware/main.py` (the robot's heap: docs/HEAP.md) with a lockstep unix config on
 127.0.0.1, arms and starts it, then sends valid measurement packets over real UDP, each one as
 soon as the robot has answered the previous with telemetry. Prints the iterations, the wall
 time and the loop rate, the robot's own loop time (telemetry loop_us: decode, controller,
-kinematics), the free heap after garbage collection at the start, middle and end, a
-least-squares slope of that free heap against the iteration count, its sustained trend (the
-smaller of the falls between the medians of the run's thirds: a leak lowers both, a one-time step
-only one), and the allocation per loop.
+kinematics), the free heap after garbage collection at the start, middle and end and at worst,
+a least-squares slope of that free heap against the iteration count, and its sustained trend
+(the smaller of the falls between the medians of the run's thirds: a leak lowers both, a
+one-time step only one).
 
-How the heap figures are read from the telemetry's free_heap (gc.mem_free() as each telemetry
-packet is built, so once per loop): between two collections free heap falls by what one loop
-allocates; a collection shows as a rise. The sample right after each rise is "free heap after
-gc" (what is still live, plus under one loop's garbage); its trend is the leak test. The median
-fall between consecutive samples is the allocation per loop.
+How the heap figures are read: the telemetry's free_heap is the free heap right after the
+robot's last garbage collection (firmware/app.py collects as it builds a telemetry packet, at
+most every 100 ms), so what is really live; its worst value is what the robot has to spare and
+its trend is the leak test. What one step allocates is `pack bench`'s bytes/step.
 
 FirmwareProcess is also what tests/test_firmware.py drives the firmware with.
 """
@@ -82,6 +81,12 @@ def board_folder(d):
 _COMPILED = {}
 
 
+def robot_heap():
+    """-X heapsize of a stand-in robot (host.fleet.firmware.ROBOT_HEAP)."""
+    from host.fleet.firmware import ROBOT_HEAP
+    return ROBOT_HEAP
+
+
 class FirmwareProcess:
     """One robot: firmware/main.py under micropython on 127.0.0.1, with config `cfg` (a dict
     written to config.json; port and key file filled in) in a temporary folder.
@@ -89,7 +94,8 @@ class FirmwareProcess:
     robot's heap) instead of from the repository's sources.
     Use as a context manager; the process is killed by its pid on exit."""
 
-    def __init__(self, cfg, heap="100K", key=KEY, raw_config=None, ready_s=10.0, mpy=False):
+    def __init__(self, cfg, heap=None, key=KEY, raw_config=None, ready_s=10.0, mpy=False):
+        heap = heap or robot_heap()
         self.dir = tempfile.mkdtemp(prefix="fw-")
         main = MAIN
         if mpy:  # as `pack deploy --mpy` leaves a board: its files, compiled, run from its folder
@@ -238,55 +244,45 @@ def example_measurement(node_z=0.40, t=0.0, n_obs=3):
 
 
 def heap_figures(samples):
-    """samples: [(iteration, free_heap)] one per loop -> dict of the heap figures."""
-    after_gc = []
-    falls = []
-    for (i0, f0), (i1, f1) in zip(samples, samples[1:]):
-        if f1 > f0:
-            after_gc.append((i1, f1))
-        elif i1 == i0 + 1:
-            falls.append(f0 - f1)
-    n = len(after_gc)
-    if n == 0:
-        raise RuntimeError("no garbage collection seen in %d loops: run longer" % len(samples))
-    slope = 0.0
-    if n >= 2:
-        mx = sum(i for i, _ in after_gc) / n
-        my = sum(f for _, f in after_gc) / n
-        sxx = sum((i - mx) ** 2 for i, _ in after_gc)
-        if sxx > 0:
-            slope = sum((i - mx) * (f - my) for i, f in after_gc) / sxx
-    falls.sort()
+    """samples: [(iteration, free heap after the robot's last collection)], one per loop (the
+    telemetry's free_heap; firmware/app.py collects at most every 100 ms) -> dict of figures."""
+    if not samples:
+        raise RuntimeError("no telemetry: no heap figures")
+    n = len(samples)
+    mx = sum(i for i, _ in samples) / n
+    my = sum(f for _, f in samples) / n
+    sxx = sum((i - mx) ** 2 for i, _ in samples)
+    slope = sum((i - mx) * (f - my) for i, f in samples) / sxx if sxx > 0 else 0.0
 
-    def near(frac):  # after-gc value nearest the given fraction of the run
+    def near(frac):  # the sample nearest the given fraction of the run
         target = samples[0][0] + frac * (samples[-1][0] - samples[0][0])
-        return min(after_gc, key=lambda p: abs(p[0] - target))[1]
+        return min(samples, key=lambda p: abs(p[0] - target))[1]
 
-    # sustained trend: the median after-gc free heap of each third of the run; a leak lowers
-    # both later thirds, a one-time step (a cache filled, a fragment split) only one of them
+    # sustained trend: the median of each third of the run; a leak lowers both later thirds, a
+    # one-time step (a cache filled, a fragment split) only one of them
     i0, i1 = samples[0][0], samples[-1][0]
     third = (i1 - i0) / 3.0 or 1.0
     med = []
     for k in range(3):
-        v = sorted(f for i, f in after_gc if i0 + k * third <= i <= i0 + (k + 1) * third)
+        v = sorted(f for i, f in samples if i0 + k * third <= i <= i0 + (k + 1) * third)
         med.append(v[len(v) // 2] if v else None)
     sustained = None
     if None not in med:
         sustained = max(med[1] - med[0], med[2] - med[1]) / third * 1000.0
     return {
-        "collections": n,
+        "samples": n, "distinct": len(set(f for _, f in samples)),
         "start": near(0.0), "middle": near(0.5), "end": near(1.0),
-        "min_after_gc": min(f for _, f in after_gc), "max_after_gc": max(f for _, f in after_gc),
+        "min_after_gc": min(f for _, f in samples), "max_after_gc": max(f for _, f in samples),
         "slope_per_1000": slope * 1000.0,
         "sustained_per_1000": sustained,
-        "alloc_per_loop": falls[len(falls) // 2] if falls else None,
     }
 
 
-def soak(iterations, heap="100K", n_obs=3, progress=None, timeout_s=2.0, controller="toggle",
+def soak(iterations, heap=None, n_obs=3, progress=None, timeout_s=2.0, controller="toggle",
          mpy=False):
     """Run the soak with the robot running `controller` (from .mpy bytecode if `mpy`); returns
     a dict of figures. Raises RuntimeError if the robot stops answering."""
+    heap = heap or robot_heap()
     cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "lab", "controller": controller}
     with FirmwareProcess(cfg, heap=heap, mpy=mpy) as fw:
         for op in (wire.ARM, wire.START):
@@ -326,16 +322,14 @@ def report(r):
         "seconds           %.1f (%.0f loops/s round trip)" % (r["seconds"], r["rate_hz"]),
         "robot loop time   median %d us, p99 %d us (telemetry loop_us)" % (
             r["loop_us_median"], r["loop_us_p99"]),
-        "free heap after gc start %d, middle %d, end %d bytes (min %d, max %d, %d collections)" % (
+        "free heap after gc start %d, middle %d, end %d bytes; worst %d, best %d (%d values)" % (
             r["start"], r["middle"], r["end"], r["min_after_gc"], r["max_after_gc"],
-            r["collections"]),
+            r["distinct"]),
         "trend             %+.2f bytes per 1000 iterations (least squares, after-gc samples)" % (
             r["slope_per_1000"]),
         "sustained trend   %s bytes per 1000 iterations (the smaller fall between the thirds' "
         "medians: a leak lowers both, a one-time step one)" % (
             "-" if r["sustained_per_1000"] is None else "%+.2f" % r["sustained_per_1000"]),
-        "allocation/loop   %s bytes (median fall of free heap between loops)" % (
-            r["alloc_per_loop"],),
         "rejected packets  %d" % r["rejected"],
     ]
     return "\n".join(lines)
@@ -344,7 +338,8 @@ def report(r):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--iterations", type=int, default=100000)
-    ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
+    ap.add_argument("--heap", default=robot_heap(),
+                    help="micropython -X heapsize (default %s, the robot's)" % robot_heap())
     ap.add_argument("--obs", type=int, default=3,
                     help="obstacle returns per measurement, 0..%d (default 3)" % MAX_OBS)
     ap.add_argument("--controller", default="toggle", help="the robot's controller (default toggle)")

@@ -363,8 +363,9 @@ def do_hil(args):
                 ln["loss"], ln["delay_ms"], ln["jitter_ms"],
                 "; telemetry dropped %d" % r["telemetry_dropped"] if "telemetry_dropped" in r else "")
         print("  robot %d: sent %d, answered %d, dropped %d, received %s, rejected %s, missed %s, "
-              "free heap %s B%s" % (r["robot"], r["sent"], r["answered"], r["dropped"], r["received"],
-                                    r["rejected"], r["missed"], r["free_heap"], extra))
+              "free heap after gc at worst %s B%s" % (
+                  r["robot"], r["sent"], r["answered"], r["dropped"], r["received"], r["rejected"],
+                  r["missed"], r["worst_free_heap"], extra))
     if "max_deviation_from_sim_m" in summary:
         print("  largest deviation from the pure simulation: %.2e m" % summary["max_deviation_from_sim_m"])
     print("wrote %s" % args.json)

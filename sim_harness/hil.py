@@ -45,6 +45,7 @@ import sys
 import time
 from collections import deque
 
+from host.fleet.firmware import ROBOT_HEAP
 from shared_algo import omni, wire, wire_fmt
 from shared_algo.controller import make_controller, params_for
 from shared_algo.params import N_AGENTS
@@ -187,7 +188,7 @@ class Session:
         self.key = key
         self.reply_timeout_s = reply_timeout_s
         self.robots = []
-        self.heap, self.mpy = "100K", False  # the robots' (start)
+        self.heap, self.mpy = ROBOT_HEAP, False  # the robots' (start)
         self.down = [Link(random.Random("down:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
         self.up = ([Link(random.Random("up:%d:%d" % (seed, i)), **specs[i]) for i in range(N_AGENTS)]
                    if uplink else None)
@@ -196,6 +197,7 @@ class Session:
         self.answered = [0] * N_AGENTS  # telemetry packets the simulator took in
         self.injected = [0] * N_AGENTS
         self.last_tel = [None] * N_AGENTS
+        self.worst_free = [None] * N_AGENTS  # lowest telemetry free_heap (after the robot's gc)
         self.captured = [deque(maxlen=64) for _ in range(N_AGENTS)]  # valid packets sent robot i
         self.t = 0.0  # simulated time of the last tick
         self.halts = {}  # robot -> {"cut_t", "moving", "zero_at", "halt_s"}
@@ -378,12 +380,19 @@ class Session:
             if now >= until:
                 return
 
+    def took(self, i, tel):
+        """Robot i's telemetry taken in: the newest, and the worst free heap so far."""
+        self.answered[i] += 1
+        self.last_tel[i] = tel
+        f = tel["free_heap"]
+        if self.worst_free[i] is None or f < self.worst_free[i]:
+            self.worst_free[i] = f
+
     def _take(self, i, data, now):
         """A datagram from robot i reaches the simulator."""
         kind, x = self.robots[i].rx.decode(data)
         if kind == wire.TELEMETRY:
-            self.answered[i] += 1
-            self.last_tel[i] = x
+            self.took(i, x)
             self._tel_wall[i] = now
             vx, vy = self._world_velocity(i, x["wheels"])
             acc, v = self._acc[i], self.vel[i]
@@ -430,7 +439,7 @@ class Session:
 
 
 # -- the run ------------------------------------------------------------------------------------
-def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0, on_tick=None,
+def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s=2.0, on_tick=None,
             clock="lockstep", link=None, telemetry_hz=100.0, world="direct", mpy=False):
     """Run scenario `sc` host-in-the-loop; returns (summary dict, Trace).
     clock: "lockstep" or "realtime"; link: the link model (realtime only, see the module
@@ -441,7 +450,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
     NatNet, and the relay - NatNet client, state estimate, sensing, wire - talks to the robots,
     exactly as in the lab).
     mpy: the robots run the firmware compiled by mpy-cross, as `pack deploy --mpy` leaves a
-    board (trim compiled from source needs almost all of a 100 KB heap at its import)."""
+    board (trim compiled from source needs 94 of the robot's 110 KB at its import: docs/HEAP.md)."""
     if world not in ("direct", "motive"):
         raise HilError("world must be direct or motive, not %r" % world)
     if world == "motive" and clock != "lockstep":
@@ -527,7 +536,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap="100K", reply_timeout_s=2.0
         tel = ses.last_tel[i] or {}
         d = {"robot": i, "sent": ses.sent[i], "dropped": ses.down[i].dropped, "answered": ses.answered[i],
              "received": tel.get("rx"), "rejected": tel.get("rejected"), "missed": tel.get("missed"),
-             "injected": ses.injected[i], "free_heap": tel.get("free_heap"), "loop_us": tel.get("loop_us"),
+             "injected": ses.injected[i], "free_heap": tel.get("free_heap"),
+             "worst_free_heap": ses.worst_free[i], "loop_us": tel.get("loop_us"),
              "state": wire.STATE_NAMES[tel["state"]] if tel else None}
         if ses.up is not None:
             d["telemetry_dropped"] = ses.up[i].dropped
@@ -589,8 +599,7 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
 
 def _take_wheels(ses, i, tel, wheels, pack, headings, dt, new_ax, new_ay):
     # robot i's telemetry: its wheel speeds, through the forward kinematics, move its agent
-    ses.answered[i] += 1
-    ses.last_tel[i] = tel
+    ses.took(i, tel)
     bx, by, _wz = wheels.forward(tel["wheels"])
     vx, vy = omni.body_to_world(bx, by, headings[i])
     new_ax[i] = pack.ax[i] + vx * dt

@@ -19,6 +19,7 @@ from shared_algo.omni import Omni
 from shared_algo.params import controller_params
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROBOT_HEAP = "110K"  # host.fleet.firmware.ROBOT_HEAP (test_the_stand_ins_have_the_robots_heap)
 _spec = importlib.util.spec_from_file_location("firmware_soak", ROOT / "firmware" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(soak)
@@ -383,36 +384,58 @@ def test_telemetry_rate_and_newest_setpoint_wins():
         assert 12 <= n <= 25, n
 
 
-# trim as a robot running it is deployed (`pack deploy --mpy`): compiled from source, its import
-# needs nearly all of a 100 KB heap (firmware/README.md)
+# as robots are deployed (README: trim with `pack deploy --mpy`; compiled from source its import
+# needs nearly all of the heap), on the heap an ESP32 without PSRAM leaves MicroPython
 @pytest.mark.parametrize("controller, mpy", [("toggle", False), ("trim", True)])
-def test_short_soak_free_heap_does_not_trend_down(controller, mpy):
-    r = soak.soak(3000, heap="100K", controller=controller, mpy=mpy)
-    assert r["mpy"] is mpy
+def test_short_soak_keeps_20_kb_free_after_gc_and_does_not_trend_down(controller, mpy):
+    r = soak.soak(3000, heap=ROBOT_HEAP, controller=controller, mpy=mpy)
+    assert r["mpy"] is mpy and r["heap"] == ROBOT_HEAP
     assert r["iterations"] == 3000 and r["rejected"] == 0
-    assert r["collections"] >= 10, r
-    # a leak of one 16-byte block per loop would be -16000 per 1000 iterations; the sustained
+    assert r["min_after_gc"] >= 20 * 1024, r  # docs/HEAP.md: what the robot keeps to spare
+    # a leak of one 32-byte block per loop would be -32000 per 1000 iterations; the sustained
     # trend is not moved by a one-time step (test_heap_figures_tell_a_leak_from_a_step)
     assert r["sustained_per_1000"] > -500.0, r
-    assert r["end"] > r["start"] - 2 * r["alloc_per_loop"] - 1024, r
+    assert r["end"] > r["start"] - 1024, r
 
 
-def _heap_samples(n, after, alloc=1000):
-    # one sample per loop: free heap falls by `alloc` a loop, a collection every 4 loops
-    # brings it back to after(i), what is live then
+def test_telemetry_free_heap_is_measured_after_a_collection():
+    # gc.mem_free() alone counts the loop's garbage as used: it falls by a loop's allocation
+    # every loop and jumps back at each collection. After a collection it holds still between
+    # collections (at most one every 100 ms) and is what the robot really has free.
+    cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "lab", "controller": "trim"}
+    with soak.FirmwareProcess(cfg, heap=ROBOT_HEAP, mpy=True) as fw:
+        for op in (wire.ARM, wire.START):
+            assert fw.command(op) == "ok"
+        m = soak.example_measurement(n_obs=3)
+        free = []
+        for i in range(200):
+            m.t = i * 0.02
+            tel = fw.measurement(m, 2.0)
+            assert tel is not None, fw.console()
+            free.append(tel["free_heap"])
+    changes = sum(1 for a, b in zip(free, free[1:]) if a != b)
+    # 200 lockstep loops take well under a second: a handful of collections, not one a loop
+    assert changes < 50, (changes, free[:20])
+    assert min(free) >= 20 * 1024, free
+
+
+def _heap_samples(n, after, every=4):
+    # one sample per loop: the free heap after the robot's last collection, one collection
+    # every `every` loops finding after(i) live
     out, free = [], after(0)
     for i in range(n):
-        free = after(i) if i % 4 == 0 else free - alloc
+        if i % every == 0:
+            free = after(i)
         out.append((i, free))
     return out
 
 
 def test_heap_figures_tell_a_leak_from_a_step():
     flat = soak.heap_figures(_heap_samples(3000, lambda i: 40000))
-    assert flat["sustained_per_1000"] == 0.0 and flat["alloc_per_loop"] == 1000
+    assert flat["sustained_per_1000"] == 0.0 and flat["min_after_gc"] == 40000
     step = soak.heap_figures(_heap_samples(3000, lambda i: 40000 - (2700 if i > 1400 else 0)))
     assert step["slope_per_1000"] < -500.0  # the least-squares slope calls a one-time step a leak
-    assert step["sustained_per_1000"] == 0.0
+    assert step["sustained_per_1000"] == 0.0 and step["min_after_gc"] == 37300
     leak = soak.heap_figures(_heap_samples(3000, lambda i: 40000 - 16 * (i // 4)))  # 4 B a loop
     assert leak["sustained_per_1000"] == pytest.approx(-4000.0, rel=0.01)
 

@@ -31,6 +31,9 @@ HAL_FILES = {"esp32": ("boot.py", "hal_esp32.py")}  # by sys.platform of the boa
 HAL_OTHER = ("hal_unix.py",)  # the unix port (host-in-the-loop, and the deploy tests)
 ENTRY = "main.py"
 NOT_COMPILED = ("boot.py", "main.py")  # run by name: always .py
+# -X heapsize of a stand-in robot on the unix port: an ESP32 without PSRAM leaves MicroPython
+# about 110-125 KB of heap after boot (docs/HEAP.md: what the firmware needs of it)
+ROBOT_HEAP = "110K"
 
 
 def need_sources():

@@ -24,6 +24,8 @@ import threading
 import time
 import tty
 
+from host.fleet.firmware import ROBOT_HEAP
+
 
 def find_micropython():
     here = os.path.join(os.path.dirname(sys.executable), "micropython")
@@ -135,7 +137,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="unixboard", description="a MicroPython unix port REPL "
                                  "on socket://127.0.0.1:PORT, its filesystem FOLDER")
     ap.add_argument("folder")
-    ap.add_argument("--heap", default="100K", help="micropython -X heapsize (default 100K)")
+    ap.add_argument("--heap", default=ROBOT_HEAP,
+                    help="micropython -X heapsize (default %s, the robot's)" % ROBOT_HEAP)
     args = ap.parse_args(argv)
     os.makedirs(args.folder, exist_ok=True)
 

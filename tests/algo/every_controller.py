@@ -1,15 +1,15 @@
 # Helpers of test_every_controller.py and test_every_controller_step.py (not a test module):
 # the registered names, realistic Measurements of a level pack, stepping a controller on them.
-# Those two import every registered controller first, while MicroPython's heap is still in one
-# piece (a module such as trim's compiles from source there, as on a robot without .mpy), then
-# this; the checks are split in two because one file of them would not compile beside trim in
-# the 64 KB heap of tests/test_on_micropython.py.
+# Those two import the controllers under test first (controllers_under_test.py: every one, or
+# the one tools/micropython_tests.py runs an interpreter for), while MicroPython's heap is still
+# in one piece, then this; the checks are split in two so that each module compiles with room to
+# spare in the 64 KB test heap.
 
 import gc
 import math
 
 from shared_algo import params
-from shared_algo.controller import CONTROLLER_IDS, CONTROLLERS, params_for
+from shared_algo.controller import params_for
 from shared_algo.sensing import Measurement
 
 PRESETS = ("paper-sim", "lab")
@@ -20,10 +20,7 @@ NEAR_ZERO = 1e-3  # "standing still" [m/s]: 1 mm/s
 FAR_GOAL = (2.0, 0.5)  # goal minus load centre [m]
 
 
-def names():
-    """Every registered controller, in wire-id order, then any without an id."""
-    out = [n for n in CONTROLLER_IDS if n in CONTROLLERS]
-    return out + sorted(n for n in CONTROLLERS if n not in out)
+from controllers_under_test import names  # noqa: E402,F401  every one, or run.py --controller's
 
 
 def expect_error(fn, text):

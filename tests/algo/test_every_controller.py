@@ -6,15 +6,19 @@
 
 import gc
 
-from shared_algo.controller import CONTROLLERS, controller_class
+from shared_algo.controller import controller_class
 
-for _name in CONTROLLERS:  # first, while the heap is in one piece (every_controller.py)
+from controllers_under_test import names
+
+ONCE_PER_CONTROLLER = True  # tools/micropython_tests.py: each controller in an interpreter of its own
+
+for _name in names():  # first, while the heap is in one piece (every_controller.py)
     gc.collect()
     controller_class(_name)
 gc.collect()
 
 from shared_algo import params  # noqa: E402
-from shared_algo.controller import (CONTROLLER_IDS, ToggleController,  # noqa: E402
+from shared_algo.controller import (CONTROLLER_IDS, CONTROLLERS, ToggleController,  # noqa: E402
                                     make_controller, parameter_defaults, params_for)
 
 from every_controller import FAR_GOAL, PRESETS, expect_error, names, scene  # noqa: E402
