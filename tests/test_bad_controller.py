@@ -13,9 +13,10 @@ import sys
 
 import pytest
 
+from registry_names import register as register_in
 from shared_algo import controller as registry
 from shared_algo import wire
-from shared_algo.controller import ToggleController
+from shared_algo.controller import CONTROLLER_IDS, ToggleController
 from sim_harness import compare, hil, record, runner, scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -60,12 +61,12 @@ def mine_source(variant):
 
 
 def register(folder):
-    """Add `mine` to the registry of the shared_algo in `folder` (a board or a repo copy)."""
-    p = pathlib.Path(folder) / "shared_algo" / "controller.py"
-    c = p.read_text()
-    c = c.replace("CONTROLLERS = {", 'CONTROLLERS = {\n    "mine": "shared_algo.mine:MineController",', 1)
-    c = re.sub(r"(?m)^CONTROLLER_IDS = .*$", 'CONTROLLER_IDS = ("toggle", "trim", "mine")', c)
-    p.write_text(c)
+    """Add `mine` to the registry of the shared_algo in `folder` (a board or a repo copy), with
+    the next wire id (MINE_ID)."""
+    register_in(folder, "mine", "shared_algo.mine:MineController")
+
+
+MINE_ID = len(CONTROLLER_IDS)  # after the repository's own
 
 
 def board(tmp_path, variant):
@@ -189,7 +190,7 @@ def test_set_controller_to_a_module_that_does_not_compile_is_an_error_not_a_cras
     cfg = dict(LOCKSTEP, controller="toggle")
     monkeypatch.setattr(soak, "MAIN", board(tmp_path, "syntax"))
     with soak.FirmwareProcess(cfg) as fw:
-        assert fw.command(wire.SET_CONTROLLER, 2) == "error"  # mine (this board's id table)
+        assert fw.command(wire.SET_CONTROLLER, MINE_ID) == "error"  # mine (this board's id table)
         assert "set_controller mine: SyntaxError" in fw.console()
         assert fw.command(wire.ARM) == "ok" and fw.command(wire.START) == "ok"
         assert any(fw.measurement(soak.example_measurement())["wheels"])  # still the toggle

@@ -8,6 +8,7 @@ import time
 import pytest
 
 from host.cli import main
+from registry_names import UNKNOWN, robot_names, sim_names
 
 FAST = ["--workers", "1", "--quiet"]
 
@@ -25,8 +26,8 @@ def one_line_error(capsys, argv, command, *needles):
 
 @pytest.mark.parametrize("argv, needle", [
     (["sim", "--route", "plan"], "argument --route: invalid choice: 'plan'"),
-    (["sim", "--controller", "pid"],
-     "argument --controller: unknown controller 'pid' (known: oracle, oracle-together, toggle, trim)"),
+    (["sim", "--controller", UNKNOWN],
+     "argument --controller: unknown controller %r (known: %s)" % (UNKNOWN, sim_names())),
     (["sim", "--duration-s", "1e9"], "--duration-s"),
     (["sim", "--duration-s", "0"], "--duration-s"),
     (["sim", "--duration-s", "-5"], "--duration-s"),
@@ -40,7 +41,8 @@ def one_line_error(capsys, argv, command, *needles):
     (["montecarlo", "--horizon-s", "0"], "--horizon-s"),
     (["montecarlo", "--horizon-s", "-2"], "--horizon-s"),
     (["montecarlo", "--seed", "-3"], "--seed"),
-    (["montecarlo", "--controller", "pid"], "oracle, oracle-together, toggle, trim"),
+    (["montecarlo", "--controller", UNKNOWN],
+     "argument --controller: unknown controller %r (known: %s)" % (UNKNOWN, sim_names())),
     (["bench", "--trials", "0"], "--trials"),
     (["bench", "--trials", "-5"], "--trials"),
     (["bench", "--workers", "-1"], "--workers"),
@@ -54,7 +56,7 @@ def one_line_error(capsys, argv, command, *needles):
     # the host-only oracles level the load where it stands: no goal, no obstacles
     (["courses", "--controllers", "trim,oracle"],
      "--controllers: 'oracle' only levels the load where it stands (no goal or obstacle terms): "
-     "not for courses (courses run: toggle, trim)"),
+     "not for courses (courses run: %s)" % robot_names()),
     (["sim", "--controller", "oracle-together", "--duration-s", "1"],
      "obstacle-course: 'oracle-together' only levels the load where it stands"),
 ])

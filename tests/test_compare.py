@@ -9,6 +9,7 @@ import statistics
 
 import pytest
 
+from registry_names import UNKNOWN
 from sim_harness import compare, compare_cli, montecarlo, oracle, runner
 from sim_harness.kinematics import Pack
 from sim_harness.placement import PLACEMENTS, start_configuration
@@ -80,7 +81,7 @@ def test_oracle_by_name_levels_the_load():
     assert m.first_below_s <= o.planned_move_m / v_max + 0.02
     assert "oracle" in runner.controller_names() and "trim" in runner.controller_names()
     with pytest.raises(ValueError):
-        runner.run(sc, controller="no-such-controller")
+        runner.run(sc, controller=UNKNOWN)
 
 
 def test_oracle_moves_every_agent_at_full_speed_and_oracle_together_in_step():
@@ -143,7 +144,7 @@ def test_compare_grid_and_table():
     assert rep2["cells"][0]["ratio_below_to_oracle"] is None
     assert "no ratios: `oracle` is not among --controllers" in compare.table(rep2)
     with pytest.raises(ValueError):
-        compare.run_compare(["toggle", "nope"], 1, progress=False)
+        compare.run_compare(["toggle", UNKNOWN], 1, progress=False)
 
 
 def test_the_crossing_lies_between_the_last_tick_above_and_the_first_below():
@@ -231,7 +232,7 @@ def test_cli_writes_the_report(tmp_path, capsys):
 
 def test_cli_errors_are_one_line():
     from host.cli import PackError
-    for argv, what in ((["--controllers", "toggle,bogus"], "unknown controller"),
+    for argv, what in ((["--controllers", "toggle," + UNKNOWN], "unknown controller"),
                        (["--placement", "sideways"], "unknown placement"),
                        (["--noise-mm", "two"], "not a number"),
                        (["--loss", "1.5"], "--loss")):

@@ -6,6 +6,7 @@ import re
 import pytest
 
 from host.cli import main
+from registry_names import robot_names
 from sim_harness import hil, runner, scenario
 
 
@@ -39,7 +40,7 @@ def test_cli_hil_runs_trim_on_the_robots_as_deployed(tmp_path, capsys):
     assert "robot 5: sent 750, answered 750" in capsys.readouterr().out
     rc = main(["hil", "--controller", "oracle", "--json", str(out)])
     assert rc != 0
-    assert "--controller: 'oracle' is not one a robot can run (known: toggle, trim)" \
+    assert "--controller: 'oracle' is not one a robot can run (known: %s)" % robot_names() \
         in capsys.readouterr().err
 
 
