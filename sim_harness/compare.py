@@ -280,8 +280,9 @@ def _f(v, fmt="%.2f"):
 def table(rep):
     """The report as one fixed-width text table."""
     push = rep.get("push_cm", 0.0) > 0.0
-    head = ("%5s %5s %-8s %-8s %7s %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5s %5s %7s %7s" % (
-        "noise", "loss", "place", "control", "success", "b.med", "b.p95", "s.med", "s.p95",
+    w = max([8] + [len(c) for c in rep["controllers"]])  # every name whole: two may share 8 letters
+    head = ("%5s %5s %-8s %-*s %7s %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5s %5s %7s %7s" % (
+        "noise", "loss", "place", w, "control", "success", "b.med", "b.p95", "s.med", "s.p95",
         "xo.b", "xo.b.95%", "xo.x", "xo.x.95%", "xo.s", "coll", "compr", "err.mm", "trav.m"))
     if push:
         head += " %6s %6s %5s" % ("rec.md", "rec.95", "norec")
@@ -290,8 +291,8 @@ def table(rep):
         b, s = r["below_2deg_s"], r["stays_below_s"]
         ci = r.get("ratio_below_to_oracle_ci95")
         cx = r.get("ratio_crossed_to_oracle_ci95")
-        line = ("%5g %5g %-8s %-8s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5d %5d %7s %7s" % (
-            r["noise_mm"], r["loss"], r["placement"][:8], r["controller"][:8], 100.0 * r["success_rate"],
+        line = ("%5g %5g %-8s %-*s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5d %5d %7s %7s" % (
+            r["noise_mm"], r["loss"], r["placement"][:8], w, r["controller"], 100.0 * r["success_rate"],
             _f(b["median"]), _f(b["p95"]), _f(s["median"]), _f(s["p95"]),
             _f(r["ratio_below_to_oracle"]), "-" if ci is None else "%.2f-%.2f" % tuple(ci),
             _f(r.get("ratio_crossed_to_oracle"), "%.3f"), "-" if cx is None else "%.2f-%.2f" % tuple(cx),

@@ -147,6 +147,14 @@ def test_compare_grid_and_table():
         compare.run_compare(["toggle", UNKNOWN], 1, progress=False)
 
 
+def test_the_table_shows_every_controller_name_whole():
+    # two names that share their first 8 letters stay two names in the table
+    rep = compare.run_compare(["oracle", "oracle-together"], 1, seed=2, workers=1, horizon_s=1.0,
+                              progress=False)
+    rows = compare.table(rep).splitlines()[1:3]
+    assert [r.split()[3] for r in rows] == ["oracle", "oracle-together"], rows
+
+
 def test_the_crossing_lies_between_the_last_tick_above_and_the_first_below():
     sc = montecarlo.study_scenario(horizon_s=6.0, noise_height_m=0.002, loss=0.1)
     dt = 1.0 / sc.rate_hz
