@@ -11,11 +11,13 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
 from host.fleet import commands, discover, home, mdns
 from host.fleet.unixboard import find_micropython
+from shared_algo import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LO = ["127.0.0.1"]
@@ -52,6 +54,53 @@ class Responder:
         asyncio.run_coroutine_threadsafe(self.azc.async_close(), self.loop).result(10)
         self.loop.call_soon_threadsafe(self.loop.stop)
         self.thread.join(timeout=5)
+
+
+class UnicastThief:
+    """One more mDNS socket on 127.0.0.1:5353, as a lab PC has (the relay's own advertisement,
+    avahi, another zeroconf), that takes every unicast datagram sent to 127.0.0.1:5353. Linux
+    gives such a datagram to one socket of the port's SO_REUSEPORT group, picked by a hash of the
+    addresses that changes with each boot and with the group's size; a classic BPF program on
+    the group (SO_ATTACH_REUSEPORT_CBPF) picks this one instead, so the test does not hang on
+    the hash of the day."""
+
+    SO_ATTACH_REUSEPORT_CBPF, SO_DETACH_REUSEPORT_BPF = 51, 68
+
+    def __init__(self):
+        import ctypes
+        import struct
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        self.sock.bind(("127.0.0.1", 5353))
+        self.sock.settimeout(0.05)
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for k in range(32):  # this socket's place in the group: the one that gets the probe
+                prog = ctypes.create_string_buffer(struct.pack("HBBI", 0x06, 0, 0, k))  # ret k
+                try:
+                    self.sock.setsockopt(socket.SOL_SOCKET, self.SO_ATTACH_REUSEPORT_CBPF,
+                                         struct.pack("HP", 1, ctypes.addressof(prog)))
+                except OSError as e:
+                    self.close()
+                    pytest.skip("no SO_ATTACH_REUSEPORT_CBPF here: %s" % e)
+                probe.sendto(b"?", ("127.0.0.1", 5353))
+                try:
+                    if self.sock.recv(16) == b"?":
+                        return
+                except socket.timeout:
+                    continue
+        finally:
+            probe.close()
+        self.close()
+        pytest.fail("could not steer 127.0.0.1:5353's unicast datagrams to one socket")
+
+    def close(self):
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, self.SO_DETACH_REUSEPORT_BPF, 0)
+        except OSError:
+            pass
+        self.sock.close()
 
 
 @pytest.fixture(scope="module")
@@ -93,11 +142,11 @@ def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
         row = rows[1 + i].split()
         assert row[:3] == [str(i), "pack-%d.local" % i, "%s:%d" % (ADDR[i], port)]
         # id name address "<ping> ms" state fw heap "<telemetry after the ping> ms" seen-by
-        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.2.0" and int(row[7]) > 10000
+        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.3.0" and int(row[7]) > 10000
         assert row[-2] == "ms" and row[-1] == "mDNS"
         assert float(row[8]) < 500.0, row  # answered with the ack, not at the next period
     assert rows[6].startswith("5   pack-5.local   -") and "no answer to mDNS" in rows[6]
-    assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=1)" in r.stdout
+    assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=%d)" % wire.VERSION in r.stdout
     assert "5 of 6 robots answered" in rows[-1]
     known = json.loads((home.home() / "known.json").read_text())["robots"]
     assert known == {str(i): {"host": ADDR[i], "port": port} for i in range(5)}
@@ -114,11 +163,36 @@ def test_relay_registration_comes_and_goes():
     reg = mdns.register_relay(5811, name="relay-b", interfaces=LO)
     try:
         found, relays = mdns.discover([], 1.0, LO)
-        assert ("relay-b", "127.0.0.1", 5811, {"wire": "1"}) in relays
+        assert ("relay-b", "127.0.0.1", 5811, {"wire": str(wire.VERSION)}) in relays
     finally:
         reg.close()
     found, relays = mdns.discover([], 1.0, LO)
     assert not [r for r in relays if r[0] == "relay-b"]
+
+
+def test_a_relay_is_found_while_another_socket_takes_the_unicast_answers():
+    # the relay has just registered, so python-zeroconf answers a QU question by unicast to the
+    # asker's address and port; on 5353 that reaches whichever socket of the port the kernel
+    # picks (here always the thief's). Discovery asks from a port of its own instead.
+    thief = UnicastThief()
+    try:
+        with mdns.register_relay(5812, name="relay-c", interfaces=LO):
+            found, relays = mdns.discover([], 2.0, LO)
+        assert ("relay-c", "127.0.0.1", 5812, {"wire": str(wire.VERSION)}) in relays
+    finally:
+        thief.close()
+
+
+def test_discovery_ends_once_every_robot_and_a_relay_have_answered(lan):
+    # a generous timeout costs nothing when everything answers: discovery waits for the answers,
+    # not for a fixed browse, and ends RELAY_SETTLE_S after the last relay came
+    with mdns.register_relay(5813, name="relay-d", interfaces=LO):
+        t0 = time.monotonic()
+        found, relays = mdns.discover(range(5), 10.0, LO)
+        took = time.monotonic() - t0
+    assert found == {i: ADDR[i] for i in range(5)}
+    assert ("relay-d", "127.0.0.1", 5813) in [r[:3] for r in relays]
+    assert took < 3.0, took  # about 0.1 s for the answers, then RELAY_SETTLE_S
 
 
 def test_nothing_answers(lan, tmp_path):

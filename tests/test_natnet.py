@@ -1,4 +1,4 @@
-"""NatNet parser / encoder against real Motive bytes (shared/testdata/natnet).
+"""NatNet parser / encoder against real Motive bytes (tests/data/natnet).
 
 Ground truth: packets from Motive 2.1 (NatNet 3.0) and Motive 1.5 / 1.7 / 1.9
 (NatNet 2.5 / 2.7 / 2.9), a whole recorded session (traffic.pcapng) and what

@@ -81,7 +81,9 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
 
 def add_discover(p):
     p.add_argument("--pack", help="pack file (default: the provisioned one in the pack home)")
-    p.add_argument("--timeout-s", type=float, default=2.0, help="mDNS wait (default 2 s)")
+    p.add_argument("--timeout-s", type=float, default=2.0,
+                   help="longest mDNS wait; it ends sooner once every robot and a relay have "
+                   "answered (default 2 s; more on a slow or busy network)")
     p.add_argument("--mdns-interface", action="append",
                    help="only this interface address for mDNS (repeat; default: all)")
 

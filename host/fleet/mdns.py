@@ -4,18 +4,25 @@ Stock MicroPython on the ESP32 answers mDNS for its own hostname (`pack-<id>.loc
 hal_esp32 before WiFi comes up) with an A record; it advertises no service. So robots are found
 by resolving their names, the relay by browsing its service type.
 
+    discover(ids, timeout_s, interfaces) -> ({id: "a.b.c.d"}, [(name, host, port, properties)])
     resolve_robots(ids, timeout_s, interfaces) -> {id: "a.b.c.d"}
-    find_relays(timeout_s, interfaces) -> [(name, host, port, properties)]
     r = register_relay(port, name="pack-relay", addresses=None, interfaces=None); r.close()
+
+discover() waits for the answers, at most timeout_s: it ends as soon as every robot asked for
+has answered and a relay has been found (and RELAY_SETTLE_S has passed with no other), so on a
+slow or busy network a longer timeout only costs time when something is missing.
 
 interfaces: None for every interface, or a list of addresses (["127.0.0.1"] in the tests).
 """
 import asyncio
 import socket
-import time
 
 RELAY_TYPE = "_pack-relay._udp.local."
-RELAY_WAIT_S = 1.0  # browse for relays at least this long (or the timeout, if shorter)
+# Once a relay has answered and been resolved, discovery waits this much longer for others
+# (responders spread their answers to a shared question over 20-120 ms, RFC 6762 section 6),
+# then ends; with no relay it waits the whole timeout.
+RELAY_SETTLE_S = 0.5
+RELAY_RESOLVE_MIN_S = 0.5  # a relay seen just before the timeout still gets this long to resolve
 
 
 def hostname(rid):
@@ -27,38 +34,72 @@ def _zc_args(interfaces):
     return {"interfaces": interfaces or InterfaceChoice.All, "ip_version": IPVersion.V4Only}
 
 
+# Discovery is a one-shot querier (RFC 6762 section 5.1): its queries leave from a port of its
+# own, not 5353, and every responder (python-zeroconf, avahi, ESP-IDF's on the robots) answers
+# them at once by unicast to that port. A querier on 5353 shares the port with every other mDNS
+# socket on the PC (the relay's advertisement, avahi, another zeroconf), all bound with
+# SO_REUSEPORT. A unicast answer to <address>:5353 (what a QU question asks for, and what a
+# python-zeroconf responder sends to one when it has multicast the record lately, as a relay
+# that has just registered has) reaches only one of those sockets, chosen by a hash of the
+# addresses, often not the querier's; and a multicast answer to a record multicast in the last
+# second is held back a second (RFC 6762 section 14). The questions are python-zeroconf's
+# usual ones (QU first, then QM); the source port decides that the answer comes back to us.
 async def _discover(ids, timeout_s, interfaces, relays):
     from zeroconf import AddressResolverIPv4
-    from zeroconf.asyncio import AsyncServiceBrowser, AsyncServiceInfo, AsyncZeroconf
-    azc = AsyncZeroconf(**_zc_args(interfaces))
+    from zeroconf.asyncio import AsyncZeroconf
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    azc = AsyncZeroconf(unicast=True, **_zc_args(interfaces))
     try:
-        names = []
-        browser = None
-        if relays:
-            def seen(zeroconf, service_type, name, state_change):
-                if name not in names:
-                    names.append(name)
-            browser = AsyncServiceBrowser(azc.zeroconf, RELAY_TYPE, handlers=[seen])
-        t0 = time.monotonic()
         resolvers = {rid: AddressResolverIPv4(hostname(rid)) for rid in ids}
-        ms = int(timeout_s * 1000)
-        await asyncio.gather(*(r.async_request(azc.zeroconf, ms) for r in resolvers.values()))
-        if browser is not None:  # answers to the browse come within a second
-            await asyncio.sleep(max(0.0, t0 + min(timeout_s, RELAY_WAIT_S) - time.monotonic()))
+        robots = asyncio.gather(*(r.async_request(azc.zeroconf, timeout_s * 1000)
+                                  for r in resolvers.values()))
+        try:
+            out = await _browse_relays(azc, deadline) if relays else []
+        finally:
+            await robots  # each ends as soon as its robot answers, or at the timeout
         found = {rid: r.parsed_addresses()[0] for rid, r in resolvers.items()
                  if r.parsed_addresses()}
-        out = []
-        if browser is not None:
-            await browser.async_cancel()
-            for name in names:
-                info = AsyncServiceInfo(RELAY_TYPE, name)
-                if await info.async_request(azc.zeroconf, 1000) and info.parsed_addresses():
-                    props = {k.decode(): (v or b"").decode() for k, v in info.properties.items()}
-                    out.append((name[:-len(RELAY_TYPE) - 1], info.parsed_addresses()[0],
-                                info.port, props))
         return found, out
     finally:
         await azc.async_close()
+
+
+async def _browse_relays(azc, deadline):
+    """Relays advertised as RELAY_TYPE, each resolved: until one is found and no other has
+    appeared for RELAY_SETTLE_S, or the deadline. -> [(name, address, port, properties)]"""
+    from zeroconf import ServiceStateChange
+    from zeroconf.asyncio import AsyncServiceBrowser, AsyncServiceInfo
+    loop = asyncio.get_running_loop()
+    tasks = {}  # full name -> task resolving it to a row (or None)
+    last_new = [loop.time()]
+
+    async def resolve(name):
+        info = AsyncServiceInfo(RELAY_TYPE, name)
+        ms = 1000 * max(RELAY_RESOLVE_MIN_S, deadline - loop.time())
+        if await info.async_request(azc.zeroconf, ms) and info.parsed_addresses():
+            props = {k.decode(): (v or b"").decode() for k, v in info.properties.items()}
+            return (name[:-len(RELAY_TYPE) - 1], info.parsed_addresses()[0], info.port, props)
+        return None
+
+    def seen(zeroconf, service_type, name, state_change):  # called in this loop
+        if state_change is not ServiceStateChange.Removed and name not in tasks:
+            tasks[name] = loop.create_task(resolve(name))
+            last_new[0] = loop.time()
+
+    browser = AsyncServiceBrowser(azc.zeroconf, RELAY_TYPE, handlers=[seen])
+    try:
+        while loop.time() < deadline:
+            ts = list(tasks.values())
+            if ts and all(t.done() for t in ts) \
+                    and any(t.exception() is None and t.result() for t in ts) \
+                    and loop.time() - last_new[0] >= RELAY_SETTLE_S:
+                break
+            await asyncio.sleep(0.02)
+    finally:
+        await browser.async_cancel()
+    rows = await asyncio.gather(*tasks.values(), return_exceptions=True)  # late ones: own limit
+    return [r for r in rows if isinstance(r, tuple)]
 
 
 def discover(ids, timeout_s=2.0, interfaces=None, relays=True):
