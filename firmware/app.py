@@ -29,7 +29,8 @@ except ImportError:
     def const(x):
         return x
 
-FW = (0, 2, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with telemetry)
+FW = (0, 3, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with
+# telemetry; 0.3: wire v2, a boot nonce, packets bound to it)
 IDLE, ARMED, RUNNING, STOPPED, ESTOP, FAULT = range(6)  # wire.STATE_NAMES
 OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
@@ -64,19 +65,26 @@ class Robot:
         self.fresh = 0  # wire type of a setpoint not yet acted on (0: none)
         self.last_rx = 0  # ticks_ms of the newest valid setpoint
         self.moving = False  # wheels commanded nonzero since the last setpoint
-        self.peer = None  # address of the newest valid packet: telemetry goes there
+        self.peer = None  # address of the newest checked packet (not a ping): telemetry goes there
         self.peer_id = wire.HOST
+        self.peer_nonce = bytearray(8)  # ... and that sender's nonce: its telemetry carries it
         self.last_ack = 0
         self.loop_us = 0
         self.told = 0  # set_goal explained once
         self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
+        self.old_wire = 0  # packets of another wire version (said once)
+        self.oom = 0  # datagrams dropped for want of heap outside the decoder (said once)
         self.free = 0  # free heap right after the last collection [bytes]: telemetry's free_heap
         self.gc_at = None  # time.ticks_ms() of that collection
         self.rx = self.tx = None
         self.ctrl = self.omni = None
         if self.id is not None and cfg.get("key") is not None:
-            self.rx = wire.Receiver(cfg["key"], self.id)
-            self.tx = wire.Sender(cfg["key"], self.id, hal.seq0())
+            # a boot nonce, new at every boot (after hal.setup: on the ESP32 the RNG is random
+            # once the radio is on): host packets must carry it, so no capture from an earlier
+            # boot is taken; this boot's own packets number from 1 (hosts key them by it)
+            n = wire.new_nonce()
+            self.rx = wire.Receiver(cfg["key"], self.id, n)
+            self.tx = wire.Sender(cfg["key"], self.id, 1, n)
         if not errors:
             self.params = self._params(cfg)
         if not errors:
@@ -148,13 +156,23 @@ class Robot:
     # -- packets -------------------------------------------------------------------------------
     def handle(self, data, addr):
         """Decode one datagram and take it in; returns its wire type, 0 if it was dropped."""
-        kind, x = self.rx.decode(data, self._spare)
+        rx = self.rx
+        kind, x = rx.decode(data, self._spare)
         if kind is None:
+            if x == "version" and not self.old_wire:
+                self.old_wire = 1
+                self.say("refusing wire v%d packets: this firmware speaks v%d (update the host "
+                         "tools, or deploy the firmware they came with)" % (data[2], wire.VERSION))
             return 0  # counted by the receiver (rejected in telemetry)
         if kind == wire.TELEMETRY or kind == wire.ACK:
-            return 0  # a robot's packet (signed, but robot -> host): not ours to act on or answer
-        self.peer = addr
-        self.peer_id = self.rx.sender
+            return 0  # a robot's packet type (robot -> host): not ours to act on or answer
+        if rx.checked and (kind != wire.COMMAND or x[1] != wire.PING):
+            # bound to this boot and newer than its stream: its sender is who we answer; a
+            # ping, a stop or an e-stop taken unchecked (a replay, a host that does not know
+            # the nonce yet) is answered where it came from but takes nothing over
+            self.peer = addr
+            self.peer_id = rx.sender
+            self.peer_nonce[:] = rx.from_nonce
         if kind == wire.MEASUREMENT:
             self.hal.advance(x.t)
             if self.mode != 0:
@@ -175,11 +193,13 @@ class Robot:
     def command(self, cmd_id, op, arg, addr):
         r = self._do(op, arg)
         self.last_ack = cmd_id
-        self.hal.send(self.tx.ack(self.peer_id, cmd_id, r), addr)
+        rx = self.rx
+        self.hal.send(self.tx.ack(rx.sender, cmd_id, r, to=rx.from_nonce), addr)
         if r == REFUSED or op == wire.PING:
             # to the sender now, not at the next period (by then a relay's packet has taken the
-            # telemetry back): a ping's answer is the state, a refusal's reason is in it
-            self.telemetry()
+            # telemetry back): a ping's answer is the state (and this boot's nonce, and the
+            # newest number taken from the sender), a refusal's reason is in it
+            self.telemetry(addr, rx.sender, rx.from_nonce)
 
     def _do(self, op, arg):
         s = self.state
@@ -267,15 +287,33 @@ class Robot:
             self.gc_at = now
         return self.free
 
-    def telemetry(self):
-        if self.peer is None:
-            return
+    def telemetry(self, addr=None, dest=0, to=None):
+        """Telemetry to addr (sender id dest, its nonce to), by default to the peer."""
+        if addr is None:
+            addr, dest, to = self.peer, self.peer_id, self.peer_nonce
+            if addr is None:
+                return
         rx = self.rx
         self.hal.send(self.tx.telemetry(
-            self.peer_id, self.state, self.mode, self.wheels,
+            dest, self.state, self.mode, self.wheels,
             self.ctrl.delta if self.ctrl is not None and self.state == RUNNING else 0, rx.rx_ok, rx.rx_bad,
             rx.missed if rx.missed > 0 else 0, self.last_ack, FW, self.free_heap(),
-            self.loop_us), self.peer)
+            self.loop_us, rx.newest(dest), to=to), addr)
+
+    def take(self, pkt):
+        """handle() one datagram; out of heap outside the decoder (which counts its own), the
+        datagram is dropped, never the robot."""
+        try:
+            return self.handle(pkt[0], pkt[1])
+        except MemoryError:
+            gc.collect()
+            self.oom += 1
+            if self.oom == 1:
+                try:
+                    self.say("out of heap handling a packet: dropped")
+                except MemoryError:
+                    pass
+            return 0
 
     # -- the loop ------------------------------------------------------------------------------
     def run(self):
@@ -303,7 +341,7 @@ class Robot:
             t0 = _ticks_us()
             n = 0
             while pkt is not None:
-                self.handle(pkt[0], pkt[1])
+                self.take(pkt)
                 n += 1
                 if n >= _DRAIN:
                     break
@@ -340,7 +378,7 @@ class Robot:
             pkt = hal.recv(wait)
             if pkt is not None:
                 t0 = _ticks_us()
-                kind = self.handle(pkt[0], pkt[1])
+                kind = self.take(pkt)
                 if kind == wire.MEASUREMENT or kind == wire.VELOCITY:
                     if self.fresh:
                         last = time.ticks_ms()

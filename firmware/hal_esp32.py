@@ -210,22 +210,6 @@ class Hal:
     def advance(self, t):
         pass  # real time only
 
-    def seq0(self):
-        # Packet numbers continue across resets, so the host's replay window takes them:
-        # a boot counter in flash, 2^20 numbers per boot (29 h of telemetry at 10 Hz).
-        n = 0
-        try:
-            with open("/boots") as f:
-                n = int(f.read() or 0)
-        except (OSError, ValueError):
-            pass
-        try:
-            with open("/boots", "w") as f:
-                f.write(str(n + 1))
-        except OSError:
-            pass
-        return ((n + 1) << 20) & 0xFFFFFFFF
-
     # -- watchdog ------------------------------------------------------------------------------
     def wdt_start(self, ms):
         global _feeder

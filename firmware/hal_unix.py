@@ -21,7 +21,6 @@
 #   recv(ms) -> (data, addr) | None   wait up to ms for one datagram (0: don't wait)
 #   send(pkt, addr)
 #   ticks_ms()  advance(t)            the loop's clock; the newest packet's time t [s]
-#   seq0()                            first sequence number of this run's packets
 #   wdt_start(ms)  feed()  release()  watchdog; release() after Ctrl-C before the REPL
 
 import os
@@ -131,13 +130,6 @@ class Hal:
     def advance(self, t):
         if self._lockstep:
             self._now = time.ticks_add(0, int(t * 1000.0) & 0x1FFFFFFF)
-
-    def seq0(self):
-        # a new run numbers its packets after the last run's, so a host that keeps its
-        # receiver across a restart of this process still takes them: the clock in 16 us
-        # ticks, 62,500 a second (in lockstep a robot answers up to about 20,000 setpoints a
-        # second, more than a millisecond clock's 1,000); wraps after 19 h
-        return (time.time_ns() // 16000) & 0xFFFFFFFF
 
     # -- watchdog: none on the host ------------------------------------------------------------
     def wdt_start(self, ms):

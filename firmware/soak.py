@@ -92,9 +92,13 @@ class FirmwareProcess:
     written to config.json; port and key file filled in) in a temporary folder.
     mpy: run the firmware as deployed with `pack deploy --mpy` (bytecode; no compiling on the
     robot's heap) instead of from the repository's sources.
+    It signs as wire.HOST_TEST with session nonce `nonce` (None: a new one; host-in-the-loop
+    gives its six robots one, so that its broadcast e-stop's acks are its own), and learns the
+    robot's boot nonce from a ping before the first command or setpoint (hello()).
     Use as a context manager; the process is killed by its pid on exit."""
 
-    def __init__(self, cfg, heap=None, key=KEY, raw_config=None, ready_s=10.0, mpy=False):
+    def __init__(self, cfg, heap=None, key=KEY, raw_config=None, ready_s=10.0, mpy=False,
+                 nonce=None):
         heap = heap or robot_heap()
         self.dir = tempfile.mkdtemp(prefix="fw-")
         main = MAIN
@@ -128,8 +132,8 @@ class FirmwareProcess:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(1.0)
-        self.tx = wire.Sender(key, wire.HOST_TEST)
-        self.rx = wire.Receiver(key, wire.HOST_TEST)
+        self.tx = wire.Sender(key, wire.HOST_TEST, nonce=nonce)
+        self.rx = wire.Receiver(key, wire.HOST_TEST, self.tx.nonce)
         self.rid = self.cfg.get("id", 0) if isinstance(self.cfg.get("id"), int) else 0
         self._cmd = 0
         try:
@@ -188,8 +192,21 @@ class FirmwareProcess:
             except socket.timeout:
                 return None
             k, x = self.rx.decode(data)
+            if k == wire.TELEMETRY and self.rx.sender == self.rid:  # its boot nonce, what it took
+                self.tx.bind(self.rid, self.rx.from_nonce, x["seen"])
             if k == kind:
                 return x
+
+    def hello(self, timeout_s=2.0):
+        """Ping the robot (a ping needs no nonce) and learn its boot nonce from the answer;
+        returns the telemetry (None: no answer)."""
+        self._cmd += 1
+        self.send(self.tx.command(self.rid, self._cmd, wire.PING))
+        return self.expect(wire.TELEMETRY, timeout_s)
+
+    def _bound(self):
+        if self.tx.bound(self.rid) is None:
+            self.hello()
 
     def drain(self):
         """Drop whatever the robot has sent so far."""
@@ -203,6 +220,8 @@ class FirmwareProcess:
 
     def command(self, op, arg=None, timeout_s=2.0):
         """Send a command; returns its ack result name (None if no ack came)."""
+        if op not in wire.UNBOUND:
+            self._bound()
         self._cmd += 1
         self.send(self.tx.command(self.rid, self._cmd, op, arg))
         t_end = time.monotonic() + timeout_s
@@ -216,10 +235,12 @@ class FirmwareProcess:
 
     def measurement(self, m, timeout_s=2.0):
         """Lockstep: send measurement m, return the telemetry that answers it (or None)."""
+        self._bound()
         self.send(self.tx.measurement(self.rid, m))
         return self.expect(wire.TELEMETRY, timeout_s)
 
     def velocity(self, vx, vy, wz, heading, timeout_s=2.0):
+        self._bound()
         self.send(self.tx.velocity(self.rid, vx, vy, wz, heading))
         return self.expect(wire.TELEMETRY, timeout_s)
 

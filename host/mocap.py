@@ -104,6 +104,16 @@ class MocapSource:
         say: host.relay then names a configured body it does not stream."""
         return None
 
+    def news(self) -> list:
+        """One-line warnings of what the source refused or dropped since the last call
+        (host.relay shows them on its status line); [] when there is nothing to say."""
+        return []
+
+    def frames_received(self):
+        """Frames the source has received so far, handed over or not (host.relay tells a stall
+        of its own from a silent mocap by it); None if the source does not count them."""
+        return None
+
     def close(self):
         raise NotImplementedError
 
@@ -124,21 +134,27 @@ class NatNetSource(MocapSource):
 
     Options: ``server_ip``, ``up_axis`` ("y"), ``connect_timeout_s``, and any
     NatNetClient keyword (command_port, local_ip, multicast, multicast_group,
-    data_port, keepalive_interval_s ...). A body id missing from the model
-    definitions is named ``"id<N>"`` until the definitions are fetched again
-    (requested whenever a frame says the tracked models changed, else at most
-    once a second while an id is unknown).
+    data_port, keepalive_interval_s, max_drain_s ...). A body id missing from
+    the model definitions is named ``"id<N>"`` until the definitions are fetched
+    again: requested when a frame says the tracked models changed or while an id
+    is unknown, at most once every ``modeldef_interval_s`` (a change flagged
+    sooner is asked for when that time is up), so frames flagged "changed" by
+    the hundred make a request a second, not one each.
     """
 
     name = "natnet"
 
     def __init__(self, server_ip="127.0.0.1", up_axis="y", connect_timeout_s=2.0,
-                 modeldef_timeout_s=1.0, **client_options):
+                 modeldef_timeout_s=1.0, modeldef_interval_s=1.0, **client_options):
         self.up_axis = _check_up_axis(up_axis)
         self.connect_timeout_s = float(connect_timeout_s)
         self.modeldef_timeout_s = float(modeldef_timeout_s)
+        self.modeldef_interval_s = float(modeldef_interval_s)
         self.client = _nc.NatNetClient(server_ip, **client_options)
         self._last_defs_request = None
+        self._defs_wanted = False  # a change flagged before the interval was up
+        self._defs_requests = 0
+        self._news_mark = None  # the client's counts at the last news()
         self._unnamed = 0
         self._snapshots = 0
         self._names_of = self._body_names = None
@@ -150,14 +166,17 @@ class NatNetSource(MocapSource):
         except _nc.NatNetClientError as exc:
             self.client.close()
             raise MocapError("natnet: %s" % exc) from None
-        self._last_defs_request = time.monotonic()
+        self._last_defs_request = None  # answered: the first change is asked for at once
         return self
 
     def _refresh_defs(self, now, changed):
-        # a frame flagged "tracked models changed": now; an unknown id alone: once a second
-        if changed or self._last_defs_request is None or now - self._last_defs_request >= 1.0:
+        # at most once per modeldef_interval_s; a change flagged sooner is asked for then
+        self._defs_wanted = self._defs_wanted or changed
+        if self._last_defs_request is None or now - self._last_defs_request >= self.modeldef_interval_s:
             self.client.send_modeldef_request()
             self._last_defs_request = now
+            self._defs_wanted = False
+            self._defs_requests += 1
 
     def _latency(self, frame) -> Optional[dict]:
         freq = self.client.server_info.high_res_clock_frequency if self.client.server_info else None
@@ -187,7 +206,7 @@ class NatNetSource(MocapSource):
             pos, quat = to_pack_frame(rb.position, rb.orientation, self.up_axis)
             bodies[name] = RigidBody(rb.id, name, pos, quat, bool(rb.tracking_valid is not False),
                                      rb.mean_error)
-        if missing or frame.tracked_models_changed:
+        if missing or frame.tracked_models_changed or self._defs_wanted:
             self._refresh_defs(now, bool(frame.tracked_models_changed))
         received = self.client.last_frame_received_at
         self._snapshots += 1
@@ -211,6 +230,42 @@ class NatNetSource(MocapSource):
         out = self.client.stats()
         out["snapshots"] = self._snapshots
         out["unnamed_bodies"] = self._unnamed
+        out["modeldef_requests"] = self._defs_requests
+        return out
+
+    def frames_received(self):
+        return self.client._counters["frames"]
+
+    def news(self) -> list:
+        """What the client refused, could not parse or left waiting since the last call (one
+        line each), and a frame numbering it took anew."""
+        st = self.client.stats()
+        now = (st["refused"], st["malformed"], st["drain_cut"], st["renumbered"])
+        old, self._news_mark = self._news_mark, now
+        old = old or ({}, {}, 0, 0)
+        out = []
+        refused = {k: v - old[0].get(k, 0) for k, v in now[0].items() if v > old[0].get(k, 0)}
+        if refused:
+            c = self.client
+            out.append("mocap: refused %d datagram(s) since the last status (%s; the last: %s): only the "
+                       "server %s, ports %s, is listened to, and only for what was asked of it"
+                       % (sum(refused.values()), ", ".join("%d %s" % (v, k.replace("_", " "))
+                                                           for k, v in sorted(refused.items())),
+                          st["last_refused"], c.server_address or c.server_ip,
+                          " and ".join(map(str, c.server_ports()))))
+        bad = {k: v - old[1].get(k, 0) for k, v in now[1].items() if v > old[1].get(k, 0)}
+        if bad:
+            kinds = ", ".join("%d %s" % (v, k) for k, v in sorted(bad.items()))
+            out.append("mocap: %d datagram(s) from the server did not parse since the last status (%s; "
+                       "the last: %s)" % (sum(bad.values()), kinds, st["last_error"]))
+        if now[2] > old[2]:
+            c = self.client
+            out.append("mocap: %d poll(s) left datagrams waiting (more than %d, or %.0f ms of work, at once: "
+                       "a flood?)" % (now[2] - old[2], c.max_packets_per_poll, 1000 * c.max_drain_s))
+        if now[3] > old[3]:
+            out.append("mocap: frame numbers went back and the new numbering was taken %d time(s) (after a "
+                       "frame numbered ahead: a flipped bit or a spoofed frame; or a restarted server)"
+                       % (now[3] - old[3]))
         return out
 
 
@@ -341,6 +396,9 @@ class MotionCaptureSource(MocapSource):
         self._closing.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
+
+    def frames_received(self):
+        return self._counters["frames"]
 
     def stats(self) -> dict:
         with self._cond:

@@ -25,11 +25,23 @@ Channels, as Motive uses them:
   bound there too.
 
 ``poll(timeout_s)`` waits at most ``timeout_s`` for news, drains every socket
-(up to ``max_packets_per_poll`` datagrams) and returns the newest frame not
-returned before, or None. It never raises for what arrives: packets that do
-not parse are counted by reason (``short``, ``unknown_message``,
-``truncated``, ``malformed``, ``no_version`` = a frame before the server's
-version is known, ``unexpected`` = a non-frame on a data socket) and dropped.
+(up to ``max_packets_per_poll`` datagrams and ``max_drain_s`` of work: what is
+left waits for the next poll) and returns the newest frame not returned
+before, or None. It never raises for what arrives: packets that do not parse
+are counted by reason (``short``, ``unknown_message``, ``truncated``,
+``malformed``, ``no_version`` = a frame before the server's version is known,
+``unexpected`` = a non-frame on a data socket) and dropped.
+
+Only the server is listened to. Before anything is parsed, a datagram is
+refused and counted (``stats()["refused"]``, by reason) when it
+- comes from another address than the server's (``server_ip`` resolved), or
+  from another port than its command port and its data port (the one
+  NAT_SERVERINFO gives, else the multicast ``data_port``, else 1511; real
+  Motive replies from 1510 and sends frames from 1511): ``not_server``;
+- is a NAT_SERVERINFO or NAT_MODELDEF nobody asked for: each connect / model
+  definition request lets one answer in, within ``reply_window_s``:
+  ``unsolicited_serverinfo``, ``unsolicited_modeldef``.
+
 Frame bookkeeping (``stats()``):
   frames        parsed frames received;
   returned      frames poll() returned;
@@ -37,7 +49,13 @@ Frame bookkeeping (``stats()``):
   out_of_order  frames not newer than one already seen (dropped);
   resets        backward jumps of more than ``reset_frames`` frame numbers,
                 taken as a server restart / playback loop (the frame is kept);
-  gaps, missing_frames   jumps forward in frame numbers and the frames skipped.
+  renumbered    frames kept although their number is not newer: newer by
+                their time stamp than the newest seen, or the
+                ``renumber_after``-th of a run of consecutive numbers. So one
+                frame numbered far ahead (a flipped bit, a spoofed frame) costs
+                at most renumber_after - 1 frames, not every frame after it;
+  gaps, missing_frames   jumps forward in frame numbers and the frames skipped;
+  drain_cut     polls that left datagrams waiting (count or time budget).
 so ``frames == returned + superseded + out_of_order + (1 if a frame is pending)``.
 """
 
@@ -57,6 +75,8 @@ DEFAULT_MULTICAST_GROUP = "239.255.42.99"
 CLIENT_NATNET_VERSION = (4, 2, 0, 0)  # the newest layout host.natnet parses
 _RECV_SIZE = 65536
 _RCVBUF = 1 << 20
+_MAX_ANSWERS = 8  # answers let in by requests not yet answered, at most
+_REFUSED_NAMES = {nn.NAT_SERVERINFO: "unsolicited_serverinfo", nn.NAT_MODELDEF: "unsolicited_modeldef"}
 
 
 class NatNetClientError(Exception):
@@ -104,7 +124,8 @@ class NatNetClient:
                  local_ip="0.0.0.0", multicast=None, multicast_group=None, data_port=None,
                  natnet_version=CLIENT_NATNET_VERSION, app_name="robotic-pack",
                  app_version=(0, 1, 0, 0), keepalive_interval_s=1.0,
-                 max_packets_per_poll=10000, reset_frames=1000):
+                 max_packets_per_poll=10000, reset_frames=1000, max_drain_s=0.005,
+                 renumber_after=3, reply_window_s=2.0):
         self.server_ip = server_ip
         self.command_port = int(command_port)
         self.local_ip = local_ip or "0.0.0.0"
@@ -117,6 +138,9 @@ class NatNetClient:
         self.keepalive_interval_s = float(keepalive_interval_s)
         self.max_packets_per_poll = int(max_packets_per_poll)
         self.reset_frames = int(reset_frames)
+        self.max_drain_s = float(max_drain_s)
+        self.renumber_after = max(1, int(renumber_after))
+        self.reply_window_s = float(reply_window_s)
 
         self.server_info = None
         self.model_defs = None
@@ -127,6 +151,9 @@ class NatNetClient:
         self.last_response = None  # the last NAT_RESPONSE / NAT_ECHORESPONSE / message string
         self._pending = None  # (frame, received_at) newest frame not yet returned
         self._last_seen = None  # newest frame number seen
+        self._last_stamp = None  # ... and its time stamp (None: the version sends none)
+        self._run = None  # (frame number, length): consecutive frames refused as out of order
+        self._asked = {nn.NAT_SERVERINFO: [0.0, 0], nn.NAT_MODELDEF: [0.0, 0]}  # [until, answers]
         self._last_keepalive = None
         self._data_socks = []
         self._cmd = None
@@ -134,8 +161,12 @@ class NatNetClient:
         self._counters = {"packets": 0, "bytes": 0, "frames": 0, "returned": 0,
                           "superseded": 0, "out_of_order": 0, "resets": 0, "gaps": 0,
                           "missing_frames": 0, "keepalives_sent": 0, "socket_errors": 0,
-                          "other_messages": 0}
+                          "other_messages": 0, "renumbered": 0, "drain_cut": 0}
         self._malformed = {}
+        self._cut = False  # the last poll left datagrams waiting
+        self._work = 0.0  # seconds the last _pump spent reading and parsing
+        self._refused = {}
+        self.last_refused = None  # what the last refused datagram was, and where it came from
         self.last_error = None
 
     # --- sockets ------------------------------------------------------------------------
@@ -189,6 +220,36 @@ class NatNetClient:
             s.setblocking(False)
             self._data_socks.append(s)
 
+    def _ask(self, mid: int):
+        """A request was sent: let one more answer of type mid in, within reply_window_s."""
+        a = self._asked[mid]
+        a[0] = time.monotonic() + self.reply_window_s
+        a[1] = min(a[1] + 1, _MAX_ANSWERS)
+
+    def _answer_expected(self, mid: int) -> bool:
+        a = self._asked.get(mid)
+        if a is None:
+            return True
+        if a[1] > 0 and time.monotonic() <= a[0]:
+            a[1] -= 1
+            return True
+        return False
+
+    @property
+    def server_address(self):
+        """The server's IPv4 address (server_ip resolved), once the command socket is open."""
+        return self._server_addr[0] if self._server_addr else None
+
+    def server_ports(self):
+        """The ports the server sends from: its command port (replies) and data port (frames)."""
+        return self._server_ports()
+
+    def _server_ports(self):
+        info = self.server_info
+        data = (info.data_port if info is not None and info.data_port else None) or \
+            (self.data_port if self.multicast and self.data_port else DEFAULT_DATA_PORT)
+        return self.command_port, data
+
     def _send(self, data: bytes):
         try:
             self._cmd.sendto(data, self._server_addr)
@@ -203,7 +264,7 @@ class NatNetClient:
         request = nn.encode_connect(nn.ConnectRequest(self.app_name, self.app_version,
                                                       self.natnet_version))
         self.server_info = self.version = None
-        self._wait(lambda: self.server_info is not None, timeout_s, request, retry_s)
+        self._wait(lambda: self.server_info is not None, timeout_s, request, retry_s, nn.NAT_SERVERINFO)
         if self.server_info is None:
             raise NatNetClientError("no NAT_SERVERINFO from %s:%d within %g s"
                                     % (self.server_ip, self.command_port, timeout_s))
@@ -224,7 +285,7 @@ class NatNetClient:
                                     "on the server's NatNet version")
         self.model_defs = None
         self._wait(lambda: self.model_defs is not None, timeout_s,
-                   nn.encode_request_modeldef(), retry_s)
+                   nn.encode_request_modeldef(), retry_s, nn.NAT_MODELDEF)
         if self.model_defs is None:
             raise NatNetClientError("no NAT_MODELDEF from %s:%d within %g s"
                                     % (self.server_ip, self.command_port, timeout_s))
@@ -233,6 +294,7 @@ class NatNetClient:
     def send_modeldef_request(self):
         """NAT_REQUEST_MODELDEF without waiting: the answer updates ``names`` during poll()."""
         self._send(nn.encode_request_modeldef())
+        self._ask(nn.NAT_MODELDEF)
 
     def send_keepalive(self):
         self._send(nn.encode_keepalive())
@@ -243,7 +305,7 @@ class NatNetClient:
         """Send a NAT_REQUEST command string; the answer lands in ``last_response`` (via poll)."""
         self._send(nn.encode_request(nn.Request(command)))
 
-    def _wait(self, done, timeout_s, request, retry_s):
+    def _wait(self, done, timeout_s, request, retry_s, answer=None):
         end = time.monotonic() + timeout_s
         next_send = 0.0
         for _ in range(int(timeout_s / 0.0001) + 10):  # bounded; each turn sleeps in select
@@ -252,6 +314,8 @@ class NatNetClient:
                 return
             if now >= next_send:
                 self._send(request)
+                if answer is not None:
+                    self._ask(answer)
                 next_send = now + retry_s
             self._pump(min(end, next_send) - now)
 
@@ -270,10 +334,22 @@ class NatNetClient:
             return "truncated"
         return "malformed"
 
-    def _handle(self, data: bytes, received_at: float, on_data_socket: bool):
+    def _refuse(self, reason: str, mid: int, addr):
+        self._refused[reason] = self._refused.get(reason, 0) + 1
+        self.last_refused = "%s from %s:%s" % (nn.MESSAGE_NAMES.get(mid, "message id %d" % mid),
+                                               addr[0] if addr else "?", addr[1] if addr else "?")
+
+    def _handle(self, data: bytes, received_at: float, on_data_socket: bool, addr=None):
         self._counters["packets"] += 1
         self._counters["bytes"] += len(data)
         mid = nn.peek_message_id(data)
+        if addr is not None:  # only the server, and only what was asked of it (module docstring)
+            if addr[0] != self._server_addr[0] or addr[1] not in self._server_ports():
+                self._refuse("not_server", mid, addr)
+                return
+            if mid in _REFUSED_NAMES and not on_data_socket and not self._answer_expected(mid):
+                self._refuse(_REFUSED_NAMES[mid], mid, addr)
+                return
         if mid in (nn.NAT_FRAMEOFDATA, nn.NAT_MODELDEF) and self.version is None:
             self._bad("no_version", nn.MESSAGE_NAMES[mid])
             return
@@ -306,39 +382,57 @@ class NatNetClient:
         c = self._counters
         c["frames"] += 1
         n = frame.frame_number
+        stamp = frame.timestamp
         last = self._last_seen
         if last is not None and n <= last:
-            if last - n <= self.reset_frames:
-                c["out_of_order"] += 1
-                return
-            c["resets"] += 1
+            if last - n > self.reset_frames:
+                c["resets"] += 1
+            elif stamp is not None and self._last_stamp is not None and stamp > self._last_stamp:
+                c["renumbered"] += 1  # newer by its time stamp: the frame numbered `last` jumped
+            else:
+                run = self._run
+                k = run[1] + 1 if run is not None and 0 < n - run[0] <= 16 else 1
+                if k < self.renumber_after:
+                    self._run = (n, k)
+                    c["out_of_order"] += 1
+                    return
+                c["renumbered"] += 1  # a run of consecutive numbers: the new numbering
         elif last is not None and n > last + 1:
             c["gaps"] += 1
             c["missing_frames"] += n - last - 1
         self._last_seen = n
+        self._last_stamp = stamp if isinstance(stamp, float) and stamp == stamp else None
+        self._run = None
         if self._pending is not None:
             c["superseded"] += 1
         self._pending = (frame, received_at)
 
-    def _drain(self, sock, on_data_socket: bool, budget: int) -> int:
-        """Read what is waiting on ``sock`` (at most ``budget`` datagrams); return the count."""
+    def _drain(self, sock, on_data_socket: bool, budget: int, until: float) -> int:
+        """Read what is waiting on ``sock``: at most ``budget`` datagrams, and none once
+        time.monotonic() has passed ``until`` (one at least); return the count."""
         n = 0
         while n < budget:
             try:
-                data = sock.recv(_RECV_SIZE)
+                data, addr = sock.recvfrom(_RECV_SIZE)
             except (BlockingIOError, InterruptedError):
-                break
+                return n
             except OSError as exc:  # e.g. ICMP errors surfacing on Windows
                 self._counters["socket_errors"] += 1
                 self.last_error = "recv: %s" % exc
                 n += 1
                 continue
             n += 1
-            self._handle(data, time.monotonic(), on_data_socket)
+            now = time.monotonic()
+            self._handle(data, now, on_data_socket, addr)
+            if time.monotonic() >= until:
+                break
+        self._cut = True  # datagrams may be waiting still
         return n
 
-    def _pump(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` for any socket, then drain all; return datagrams read."""
+    def _pump(self, timeout_s: float, work_s=None) -> int:
+        """Wait up to ``timeout_s`` for any socket, then drain all for at most ``work_s``
+        (default max_drain_s); return datagrams read. self._work: the time it drained."""
+        self._work = 0.0
         socks = self.sockets
         if not socks:
             return 0
@@ -351,9 +445,15 @@ class NatNetClient:
         if not readable:
             return 0
         budget = self.max_packets_per_poll
+        t0 = time.monotonic()
+        until = t0 + (self.max_drain_s if work_s is None else work_s)
         total = 0
         for s in socks:  # drain every socket, not only the readable ones: frames are newest-wins
-            total += self._drain(s, s is not self._cmd, budget - total)
+            if total >= budget or (total and time.monotonic() >= until):
+                self._cut = True
+                break
+            total += self._drain(s, s is not self._cmd, budget - total, until)
+        self._work = time.monotonic() - t0
         return total
 
     def poll(self, timeout_s: float = 0.0):
@@ -368,10 +468,15 @@ class NatNetClient:
                 self._last_keepalive is None or now - self._last_keepalive >= self.keepalive_interval_s):
             self.send_keepalive()
         end = now + max(0.0, timeout_s)
+        self._cut = False
+        work = self.max_drain_s  # of reading and parsing, this poll; the rest waits for the next
         for _ in range(int(max(0.0, timeout_s) / 0.0005) + 2):  # bounded; select sleeps
-            self._pump(0.0 if self._pending is not None else max(0.0, end - time.monotonic()))
-            if self._pending is not None or time.monotonic() >= end:
+            self._pump(0.0 if self._pending is not None else max(0.0, end - time.monotonic()), work)
+            work -= self._work
+            if self._pending is not None or time.monotonic() >= end or work <= 0.0:
                 break
+        if self._cut:
+            self._counters["drain_cut"] += 1
         if self._pending is None:
             return None
         frame, received_at = self._pending
@@ -385,6 +490,9 @@ class NatNetClient:
         out = dict(self._counters)
         out["malformed"] = dict(self._malformed)
         out["malformed_total"] = sum(self._malformed.values())
+        out["refused"] = dict(self._refused)
+        out["refused_total"] = sum(self._refused.values())
+        out["last_refused"] = self.last_refused
         out["last_frame_number"] = self._last_seen
         out["last_error"] = self.last_error
         return out

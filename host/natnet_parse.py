@@ -21,6 +21,17 @@ Layout rules, by version (v = (major, minor)):
   modeldef   count; per description: type, byte size (4.1+), body. Rigid
              body: name, id, parent, offset, rotation (4.2+), markers (3.0+:
              offsets, active labels, names 4.0+).
+
+Cost. A datagram's parse costs in proportion to what it really holds, and at most a few
+milliseconds for any 64 KB: every count is checked before its items are read, against
+- the bytes left, less the least the rest of the message needs (a frame's later sections and
+  tail): 13,000 empty marker sets filling a 65 KB datagram are refused at their count, not after
+  reading them all (each tiny item is a Python object: that made such a datagram cost 33-112 ms);
+- the NatNet SDK's own limits (NatNetTypes.h: MAX_MARKERSETS 1000, MAX_RIGIDBODIES 1000,
+  MAX_SKELETONS 100, MAX_SKELRIGIDBODIES 200, MAX_LABELED_MARKERS 1000, MAX_DEVICES 32,
+  MAX_ANALOG_CHANNELS 32, MAX_ANALOG_SUBFRAMES 30, MAX_MODELS 2000 descriptions; force plates 32;
+  1000 where the SDK has none): Motive never sends more than its own client can hold.
+Runs of plain numbers (markers) and of strings (marker names) are read in one call each.
 """
 
 import struct
@@ -61,14 +72,30 @@ _SENDER_TAIL = struct.Struct("<4B4B")
 _SERVER_EXTRA = struct.Struct("<QH?4B")
 _CONNECT_OPTIONS = struct.Struct("<?4B")  # NatNet 4: subscribed data only, bitstream version
 
+# the NatNet SDK's limits (NatNetTypes.h), so one datagram's parse stays cheap (module docstring)
+MAX_MARKERSETS = 1000
+MAX_RIGIDBODIES = 1000
+MAX_SKELETONS = 100
+MAX_SKELRIGIDBODIES = 200
+MAX_ASSETS = 1000  # the SDK names none
+MAX_LABELED_MARKERS = 1000
+MAX_FORCEPLATES = 32
+MAX_DEVICES = 32
+MAX_ANALOG_CHANNELS = 32
+MAX_ANALOG_SUBFRAMES = 30
+MAX_MODELS = 2000
+MAX_NAMES = 1000  # marker names in one description; the SDK names none
+MAX_ITEMS = 10000  # items counted in one datagram (a run of marker positions is one item)
+
 
 class _Reader:
     """Bounds-checked little-endian reads over data[pos:end]."""
 
-    __slots__ = ("data", "pos", "end", "what")
+    __slots__ = ("data", "pos", "end", "what", "items")
 
     def __init__(self, data: bytes, pos: int, end: int, what: str):
         self.data, self.pos, self.end, self.what = data, pos, end, what
+        self.items = 0  # counted so far: each costs a Python object or more
 
     def fail(self, reason: str, at=None):
         raise NatNetError(f"{self.what}: {reason} at offset {self.pos if at is None else at}")
@@ -86,12 +113,36 @@ class _Reader:
     def one(self, st: struct.Struct, field: str):
         return self.unpack(st, field)[0]
 
-    def count(self, field: str, min_item_size: int) -> int:
+    def count(self, field: str, min_item_size: int, limit=None, reserve: int = 0, run=False) -> int:
+        """A count of items of at least min_item_size bytes each, followed by at least reserve
+        bytes (the rest of the message): refused if they cannot fit, exceed limit, or take the
+        datagram past MAX_ITEMS (run: plain numbers read in one call, one item in all)."""
         at = self.pos
         n = self.one(_I32, field + " count")
-        if n < 0 or n * min_item_size > self.end - self.pos:
-            self.fail(f"implausible {field} count {n} ({self.end - self.pos} bytes left)", at)
+        left = self.end - self.pos
+        if n < 0 or n * min_item_size > left - reserve:
+            need = " and the %d bytes the rest needs" % reserve if reserve and n >= 0 else ""
+            self.fail(f"implausible {field} count {n} ({left} bytes left for them{need})", at)
+        if limit is not None and n > limit:
+            self.fail(f"{field} count {n} is past the NatNet limit of {limit}", at)
+        self.items += 1 if run else n
+        if self.items > MAX_ITEMS:
+            self.fail(f"more than {MAX_ITEMS} items in one datagram ({field} count {n})", at)
         return n
+
+    def cstrings(self, n: int, field: str) -> list:
+        """n NUL-terminated strings (a loop of bytes.find: no per-string method call)."""
+        data, pos, end, find = self.data, self.pos, self.end, self.data.find
+        raw = []
+        for _ in range(n):
+            nul = find(b"\0", pos, end)
+            if nul < 0:
+                self.pos = pos
+                self.fail(f"unterminated string for {field} ({len(raw)} of {n})")
+            raw.append(data[pos:nul])
+            pos = nul + 1
+        self.pos = pos
+        return [b.decode("utf-8", "surrogateescape") for b in raw]
 
     def floats(self, n: int, field: str) -> tuple:
         return self.unpack(struct.Struct("<%df" % n), field) if n else ()
@@ -134,25 +185,28 @@ def _triples(flat) -> list:
 
 
 # --- frame of data -------------------------------------------------------------
-def _section(r: _Reader, sized: bool, label: str, min_item: int, item) -> list:
-    n = r.count(label, min_item)
+def _section(r: _Reader, sized: bool, label: str, min_item: int, item, limit=None, reserve=0,
+             bulk=None) -> list:
+    """A counted section: item(k) per item, or bulk(n) for all n at once. reserve: the least
+    the message needs after the section."""
+    n = r.count(label, min_item, limit, reserve + (4 if sized else 0), run=bulk is not None)
     if sized:
         at = r.pos
         nbytes = r.one(_I32, label + " byte size")
         if nbytes < 0 or nbytes > r.left():
             r.fail(f"{label} byte size {nbytes} exceeds the {r.left()} bytes left", at)
         start = r.pos
-    out = [item(k) for k in range(n)]
+    out = bulk(n) if bulk is not None else [item(k) for k in range(n)]
     if sized and r.pos - start != nbytes:
         r.fail(f"{label} section is {r.pos - start} bytes but its size prefix says {nbytes}", start)
     return out
 
 
-def _rigid_body(r: _Reader, v: tuple, label: str) -> RigidBody:
+def _rigid_body(r: _Reader, v: tuple, label: str, reserve: int = 0) -> RigidBody:
     rid, x, y, z, qx, qy, qz, qw = r.unpack(_RB_POSE, label)
     markers = None
     if v < (3, 0):
-        n = r.count(label + " marker", 20)
+        n = r.count(label + " marker", 20, reserve=reserve, run=True)
         pos = _triples(r.floats(3 * n, label + " marker positions"))
         ids = r.ints(n, label + " marker ids")
         sizes = r.floats(n, label + " marker sizes")
@@ -169,57 +223,81 @@ def _labeled_marker(r: _Reader, v: tuple) -> LabeledMarker:
     return LabeledMarker(mid, (x, y, z), size, params, residual)
 
 
-def _analog(r: _Reader, label: str) -> AnalogDevice:
+def _analog(r: _Reader, label: str, reserve: int = 0) -> AnalogDevice:
     did = r.one(_I32, label + " id")
     channels = []
-    for _ in range(r.count(label + " channel", 4)):
-        n = r.count(label + " sample", 4)
+    for _ in range(r.count(label + " channel", 4, MAX_ANALOG_CHANNELS, reserve)):
+        n = r.count(label + " sample", 4, MAX_ANALOG_SUBFRAMES, reserve, run=True)
         channels.append(list(r.floats(n, label + " samples")))
     return AnalogDevice(did, channels)
 
 
-def _asset(r: _Reader) -> Asset:
+def _asset(r: _Reader, reserve: int = 0) -> Asset:
     aid = r.one(_I32, "asset id")
     rbs = []
-    for _ in range(r.count("asset rigid body", _ASSET_RB.size)):
+    for _ in range(r.count("asset rigid body", _ASSET_RB.size, MAX_RIGIDBODIES, reserve)):
         i, x, y, z, qx, qy, qz, qw, err, params = r.unpack(_ASSET_RB, "asset rigid body")
         rbs.append(AssetRigidBody(i, (x, y, z), (qx, qy, qz, qw), err, params))
     markers = []
-    for _ in range(r.count("asset marker", _ASSET_MARKER.size)):
+    for _ in range(r.count("asset marker", _ASSET_MARKER.size, MAX_LABELED_MARKERS, reserve)):
         i, x, y, z, size, params, residual = r.unpack(_ASSET_MARKER, "asset marker")
         markers.append(AssetMarker(i, (x, y, z), size, params, residual))
     return Asset(aid, rbs, markers)
 
 
+def _frame_reserves(v: tuple) -> list:
+    """The least a frame of version v needs after each of its sections (their counts, byte
+    sizes from 4.1, and the fixed tail), in the order of the sections present in v."""
+    sized = v >= (4, 1)
+    present = [True, True, True, v >= (2, 1), v >= (4, 1), v >= (2, 3), v >= (2, 9), v >= (2, 11)]
+    tail = ((4 if v < (3, 0) else 0) + 8 + (8 if v >= (2, 7) else 4 if v >= (2, 6) else 0)
+            + (24 if v >= (3, 0) else 0) + (8 if v >= (4, 1) else 0) + (2 if v >= (2, 6) else 0) + 4)
+    out = []
+    n = sum(present)
+    for k in range(n):
+        out.append(tail + (n - 1 - k) * (8 if sized else 4))
+    return out
+
+
 def _parse_frame(r: _Reader, v: tuple) -> Frame:
     sized = v >= (4, 1)
     f = Frame(frame_number=r.one(_I32, "frame number"))
+    reserves = iter(_frame_reserves(v))
+
+    res = next(reserves)
 
     def marker_set(_):
         name = r.cstring("marker set name")
-        n = r.count("marker set marker", 12)
+        n = r.count("marker set marker", 12, reserve=res, run=True)
         return MarkerSet(name, _triples(r.floats(3 * n, "marker set markers")))
 
-    f.marker_sets = _section(r, sized, "marker set", 5, marker_set)
-    f.unlabeled_markers = _section(r, sized, "other marker", 12,
-                                   lambda _: r.unpack(_VEC3, "other marker"))
+    f.marker_sets = _section(r, sized, "marker set", 5, marker_set, MAX_MARKERSETS, res)
+    f.unlabeled_markers = _section(r, sized, "other marker", 12, None, reserve=next(reserves),
+                                   bulk=lambda n: _triples(r.floats(3 * n, "other markers")))
+    res = next(reserves)
     f.rigid_bodies = _section(r, sized, "rigid body", 32,
-                              lambda k: _rigid_body(r, v, "rigid body %d" % k))
+                              lambda k: _rigid_body(r, v, "rigid body %d" % k, res), MAX_RIGIDBODIES, res)
     if v >= (2, 1):
+        res_sk = next(reserves)
+
         def skeleton(k):
             sid = r.one(_I32, "skeleton id")
-            n = r.count("skeleton rigid body", 32)
-            return Skeleton(sid, [_rigid_body(r, v, "skeleton %d bone %d" % (k, j)) for j in range(n)])
-        f.skeletons = _section(r, sized, "skeleton", 8, skeleton)
+            n = r.count("skeleton rigid body", 32, MAX_SKELRIGIDBODIES, res_sk)
+            return Skeleton(sid, [_rigid_body(r, v, "skeleton %d bone %d" % (k, j), res_sk) for j in range(n)])
+        f.skeletons = _section(r, sized, "skeleton", 8, skeleton, MAX_SKELETONS, res_sk)
     if v >= (4, 1):
-        f.assets = _section(r, sized, "asset", 12, lambda _: _asset(r))
+        res_as = next(reserves)
+        f.assets = _section(r, sized, "asset", 12, lambda _: _asset(r, res_as), MAX_ASSETS, res_as)
     if v >= (2, 3):
         f.labeled_markers = _section(r, sized, "labeled marker", _LABELED.size,
-                                     lambda _: _labeled_marker(r, v))
+                                     lambda _: _labeled_marker(r, v), MAX_LABELED_MARKERS, next(reserves))
     if v >= (2, 9):
-        f.force_plates = _section(r, sized, "force plate", 8, lambda _: _analog(r, "force plate"))
+        res_fp = next(reserves)
+        f.force_plates = _section(r, sized, "force plate", 8, lambda _: _analog(r, "force plate", res_fp),
+                                  MAX_FORCEPLATES, res_fp)
     if v >= (2, 11):
-        f.devices = _section(r, sized, "device", 8, lambda _: _analog(r, "device"))
+        res_dv = next(reserves)
+        f.devices = _section(r, sized, "device", 8, lambda _: _analog(r, "device", res_dv), MAX_DEVICES, res_dv)
 
     if v < (3, 0):
         f.latency = r.one(_F32, "latency")
@@ -250,24 +328,24 @@ def _rigid_body_description(r: _Reader, v: tuple) -> RigidBodyDescription:
     orientation = r.unpack(_QUAT, "rigid body orientation") if v >= (4, 2) else None
     markers = None
     if v >= (3, 0):
-        n = r.count("rigid body marker", 16)
+        n = r.count("rigid body marker", 16, MAX_NAMES)
         offsets = _triples(r.floats(3 * n, "rigid body marker offsets"))
         labels = r.ints(n, "rigid body marker active labels")
-        names = [r.cstring("rigid body marker name") for _ in range(n)] if v >= (4, 0) else [None] * n
+        names = r.cstrings(n, "rigid body marker name") if v >= (4, 0) else [None] * n
         markers = [RigidBodyMarkerDescription(o, a, nm) for o, a, nm in zip(offsets, labels, names)]
     return RigidBodyDescription(name, rid, parent, offset, orientation, markers)
 
 
 def _marker_set_description(r, v):
     name = r.cstring("marker set name")
-    n = r.count("marker set marker name", 1)
-    return MarkerSetDescription(name, [r.cstring("marker name") for _ in range(n)])
+    n = r.count("marker set marker name", 1, MAX_NAMES)
+    return MarkerSetDescription(name, r.cstrings(n, "marker name"))
 
 
 def _skeleton_description(r, v):
     name = r.cstring("skeleton name")
     sid = r.one(_I32, "skeleton id")
-    n = r.count("skeleton bone", 21)
+    n = r.count("skeleton bone", 21, MAX_SKELRIGIDBODIES)
     return SkeletonDescription(name, sid, [_rigid_body_description(r, v) for _ in range(n)])
 
 
@@ -281,8 +359,8 @@ def _force_plate_description(r, v):
     corners = r.floats(12, "force plate corners")
     plate_type = r.one(_I32, "force plate type")
     data_type = r.one(_I32, "force plate channel data type")
-    n = r.count("force plate channel name", 1)
-    names = [r.cstring("force plate channel name") for _ in range(n)]
+    n = r.count("force plate channel name", 1, MAX_ANALOG_CHANNELS)
+    names = r.cstrings(n, "force plate channel name")
     return ForcePlateDescription(fid, serial, width, length, origin,
                                  tuple(tuple(cal[i:i + 12]) for i in range(0, 144, 12)),
                                  tuple(_triples(corners)), plate_type, data_type, names)
@@ -294,9 +372,8 @@ def _device_description(r, v):
     serial = r.cstring("device serial number")
     dtype = r.one(_I32, "device type")
     data_type = r.one(_I32, "device channel data type")
-    n = r.count("device channel name", 1)
-    return DeviceDescription(did, name, serial, dtype, data_type,
-                             [r.cstring("device channel name") for _ in range(n)])
+    n = r.count("device channel name", 1, MAX_ANALOG_CHANNELS)
+    return DeviceDescription(did, name, serial, dtype, data_type, r.cstrings(n, "device channel name"))
 
 
 def _camera_description(r, v):
@@ -309,9 +386,9 @@ def _asset_description(r, v):
     name = r.cstring("asset name")
     atype = r.one(_I32, "asset type")
     aid = r.one(_I32, "asset id")
-    rbs = [_rigid_body_description(r, v) for _ in range(r.count("asset rigid body", 21))]
+    rbs = [_rigid_body_description(r, v) for _ in range(r.count("asset rigid body", 21, MAX_RIGIDBODIES))]
     markers = []
-    for _ in range(r.count("asset marker", 23)):
+    for _ in range(r.count("asset marker", 23, MAX_LABELED_MARKERS)):
         mname = r.cstring("asset marker name")
         mid = r.one(_I32, "asset marker id")
         pos = r.unpack(_VEC3, "asset marker position")
@@ -335,7 +412,7 @@ _DESCRIPTION_PARSERS = {
 def _parse_modeldef(r: _Reader, v: tuple) -> ModelDefs:
     sized = v >= (4, 1)
     descriptions = []
-    for k in range(r.count("description", 8 if sized else 4)):
+    for k in range(r.count("description", 8 if sized else 4, MAX_MODELS)):
         at = r.pos
         dtype = r.one(_I32, "description %d type" % k)
         if sized:

@@ -44,6 +44,8 @@ class PackConfig:
     frame_timeout_ms: float = 100.0  # no mocap frame for this long: every robot stops
     min_mocap_hz: float = 60.0       # status warns below these rates
     min_packet_hz: float = 20.0
+    room_m: float = 25.0             # a body beyond this from the mocap origin (any axis) is lost
+    max_speed_m_s: float = 5.0       # a body moving faster than this (a jump) is lost
     source: str = "natnet"
     source_options: dict = dataclasses.field(default_factory=dict)
     robots: list = dataclasses.field(default_factory=list)
@@ -154,7 +156,8 @@ def parse(doc, path="<pack config>"):
     _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller"})
     pk = doc.get("pack", {})
     _known("%s: pack" % path, pk, {"preset", "mode", "controller", "key_file", "rate_hz", "sensor_range_m",
-                                   "goal", "route", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz"})
+                                   "goal", "route", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz",
+                                   "room_m", "max_speed_m_s"})
     cfg.preset = _str("%s: pack.preset" % path, pk.get("preset", cfg.preset))
     if cfg.preset not in algo_params.PRESETS:
         raise PackConfigError("%s: pack.preset: unknown preset %r (known: %s)"
@@ -169,7 +172,8 @@ def parse(doc, path="<pack config>"):
     # default: the key `pack provision` makes (read by key(), so $PACK_HOME counts when it runs)
     cfg.key_file = _str("%s: pack.key_file" % path, pk["key_file"]) if "key_file" in pk else ""
     for name, lo, hi in (("rate_hz", 1, 1000), ("sensor_range_m", 0, 10), ("tilt_stop_deg", 0.5, 45),
-                         ("frame_timeout_ms", 5, 5000), ("min_mocap_hz", 0, 1000), ("min_packet_hz", 0, 1000)):
+                         ("frame_timeout_ms", 5, 5000), ("min_mocap_hz", 0, 1000), ("min_packet_hz", 0, 1000),
+                         ("room_m", 1, 10000), ("max_speed_m_s", 0.1, 1000)):
         if name in pk:
             setattr(cfg, name, _num("%s: pack.%s" % (path, name), pk[name], lo, hi))
     if "goal" in pk:
@@ -328,7 +332,9 @@ MOCAP_OPTIONS = {  # source -> {option: check}; a source not here takes any opti
                "modeldef_timeout_s": _TIMEOUT, "command_port": _PORT, "data_port": _PORT,
                "local_ip": _opt_ipv4, "multicast": _opt_bool, "multicast_group": _opt_multicast,
                "keepalive_interval_s": _TIMEOUT, "max_packets_per_poll": _opt_int(1, 10 ** 6),
-               "reset_frames": _opt_int(0, 10 ** 9), "app_name": _opt_str},
+               "reset_frames": _opt_int(0, 10 ** 9), "app_name": _opt_str,
+               "max_drain_s": _opt_num(0.0001, 1), "renumber_after": _opt_int(1, 1000),
+               "reply_window_s": _TIMEOUT, "modeldef_interval_s": _opt_num(0, 600)},
     "motioncapture": {"system": _opt_str, "up_axis": _UP_AXIS, "connect_timeout_s": _TIMEOUT,
                       "max_duration_s": _opt_num(0.001, 10 ** 7), "hostname": _opt_host,
                       "interface_ip": _opt_ipv4, "port_command": _PORT, "*": _opt_scalar},

@@ -26,6 +26,9 @@ timeline), taken from a monotonic clock anchored once at the start so it never s
 A metadata record "pack" holds the pack config the session ran with, without the key file
 (the key itself is never given to the recorder). host.replay reads these files back.
 
+The file is owner-only (mode 0600) from the moment it is created, as the pack key is: it holds
+every signed datagram whole, and a capture must not be anyone's to replay.
+
 The relay's calls only queue (a reference and the log time); flush() encodes and writes, so
 the JSON and the compression run after a frame's packets are out, not between them.
 Writing never raises into the relay: an OSError (disk full ...) is kept in ``error`` and
@@ -35,6 +38,8 @@ recording stops; close() then raises RecordingError with it.
 import dataclasses
 import json
 import math
+import os
+import stat
 import time
 
 from shared_algo import wire
@@ -120,6 +125,8 @@ RELAY_PACKET = {
         "sender": _int("sender id (240: the host)"),
         "dest": _int("destination id (255: every robot)"),
         "seq": _int("wire sequence number"),
+        "to_nonce": {"type": "string", "description": "the robot's boot nonce the packet is bound to, hex (zeros: not known yet)"},
+        "from_nonce": {"type": "string", "description": "the relay's session nonce, hex"},
         "length": _int("payload length [bytes]"),
         "fields": {"type": ["object", "null"], "description": "the decoded payload"},
         "error": {"type": "string", "description": "why fields is null"},
@@ -271,10 +278,15 @@ def packet_record(robot_id, data, mocap_seq=0):
     if len(data) < wire.HEADER + wire.TAG_LEN or data[:2] != b"RP":
         out["error"] = "not a wire packet"
         return out
+    if data[2] != wire.VERSION:
+        out["error"] = "wire version %d, not %d" % (data[2], wire.VERSION)
+        return out
     t = data[3]
-    plen = data[10] | data[11] << 8
+    plen = data[wire.LEN_AT] | data[wire.LEN_AT + 1] << 8
     out.update(type=_name(wire.TYPE_NAMES, t), type_id=t, sender=data[4], dest=data[5],
-               seq=int.from_bytes(data[6:10], "little"), length=plen)
+               seq=int.from_bytes(data[wire.SEQ_AT:wire.SEQ_AT + 8], "little"), length=plen,
+               to_nonce=data[wire.TO_AT:wire.TO_AT + 8].hex(),
+               from_nonce=data[wire.FROM_AT:wire.FROM_AT + 8].hex())
     if not wire.MEASUREMENT <= t <= wire.ACK or len(data) != wire.HEADER + plen + wire.TAG_LEN:
         out["error"] = "bad type or length"
         return out
@@ -337,6 +349,33 @@ def _encode(obj):
 
 
 # ---- the recorder ----------------------------------------------------------------------------
+def open_private(path):
+    """path opened for writing, owner-only (0600) from its creation: a recording holds every
+    packet the relay signed. An existing file is emptied and made 0600 before a byte is
+    written; one that is not ours to make private is refused (a device such as /dev/null is
+    written as it is)."""
+    flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_BINARY", 0)  # emptied once it is private
+    try:
+        fd = os.open(path, flags, 0o600)
+    except OSError as e:
+        raise RecordingError("cannot write %s: %s" % (path, e.strerror)) from None
+    try:
+        st = os.fstat(fd)
+        if os.name == "posix" and stat.S_ISREG(st.st_mode) and stat.S_IMODE(st.st_mode) & 0o077:
+            # it was there already, wider: made private while still empty
+            try:
+                os.fchmod(fd, 0o600)
+            except OSError as e:
+                raise RecordingError("cannot write %s: it is readable by others (mode %04o) and cannot "
+                                     "be made owner-only: %s" % (path, stat.S_IMODE(st.st_mode), e.strerror)) from None
+        if stat.S_ISREG(st.st_mode):
+            os.ftruncate(fd, 0)
+        return os.fdopen(fd, "wb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 class Recorder:
     """An MCAP recording of one relay session (see the module docstring).
 
@@ -360,10 +399,7 @@ class Recorder:
             raise RecordingError("compression must be one of %s, got %r" % (", ".join(COMPRESSIONS), compression))
         self.path = str(path)
         self.transforms = bool(transforms)
-        try:
-            self._file = open(self.path, "wb")
-        except OSError as e:
-            raise RecordingError("cannot write %s: %s" % (self.path, e.strerror)) from None
+        self._file = open_private(self.path)
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}[compression]
         self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)

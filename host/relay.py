@@ -10,7 +10,9 @@ again when a tracked obstacle moves; when no way round is left the pack is stopp
 Safety: a robot whose rigid body loses tracking gets a stop; when the load loses tracking, when
 frames stop for frame_timeout_ms, or when the load tilts past tilt_stop_deg, every robot gets a
 stop (robots also halt by themselves after their own 250 ms without a valid packet). Stops are
-latched in the robots until `pack start`.
+latched in the robots until `pack start`. A pose out of the room, not a unit quaternion, or a jump
+no body makes counts as lost tracking, a value a packet cannot carry is never signed, and a stall
+is a warning (host/relay_guard.py); the telemetry drain is bounded (DRAIN_MAX, DRAIN_MAX_S).
 """
 
 import collections
@@ -18,8 +20,10 @@ import difflib
 import math
 import re
 import socket
+import struct
 import time
 
+from host.relay_guard import RelayGuard
 from host.route import Route, RouteError
 from shared_algo import wire
 from shared_algo.controller import make_controller
@@ -27,10 +31,14 @@ from shared_algo.params import N_AGENTS, geometry
 from shared_algo.sensing import Measurement, PackState, sense
 
 SILENT_S = 1.0        # a robot sent packets but silent this long (no telemetry) is warned of
+PING_SILENT_S = 0.5   # a robot whose boot nonce is not known, or silent this long, is pinged ...
+PING_EVERY_S = 0.5    # ... at most this often (its telemetry answers with its nonce: docs/WIRE.md)
 LOSS_WARN = 0.1       # a robot that lost more than this share of the packets sent to it is warned of
 REPLAN_S = 1.0        # route "planned": replanned at most this often ...
 REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or gone
 MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
+DRAIN_MAX = 64         # telemetry read per drain() at most ...
+DRAIN_MAX_S = 0.002    # ... and for at most this long: a flood waits in the socket, frames go on
 _PLACEHOLDER = re.compile(r"^id\d+$")  # host.mocap's name of a body whose definition is not known yet
 
 
@@ -75,6 +83,8 @@ class RobotLink:
         self.first_sent_at = None  # when the relay first sent it a packet [s]
         self.sent_at_telemetry = 0  # packets sent when its newest telemetry came
         self.loss_mark = None  # (sent_at_telemetry, the robot's rx count) at the last status
+        self.pinged_at = None  # when it was last pinged for its boot nonce [s]
+        self.pings = 0  # pings sent to it (not in sent: they carry no setpoint)
 
 
 class Relay:
@@ -86,8 +96,8 @@ class Relay:
         self.sock = sock
         self.recorder = recorder
         self.links = [RobotLink(r, (self._resolve(resolve, r), r.port)) for r in cfg.robots]
-        self.tx = wire.Sender(key, wire.HOST, seq0=int(time.time() * 1000) & 0xFFFFFFFF)  # newer on every start, mod 2^32
-        self.rx = wire.Receiver(key, wire.HOST)
+        self.tx = wire.Sender(key, wire.HOST)  # a nonce of its own, numbered from the clock in us
+        self.rx = wire.Receiver(key, wire.HOST, self.tx.nonce)  # robot packets carrying it only
         self.params = cfg.controller_params()
         self.radius = self.params["agent_radius"]
         self.state = PackState()
@@ -114,6 +124,7 @@ class Relay:
         self._streamed_defined = False  # ... from its model definitions (else: the names seen so far)
         self._streamed_from = None
         self.missing = {}  # config field -> warning, for each configured body not streamed
+        self.guard = RelayGuard(cfg)  # input checks, stall watch (host/relay_guard.py)
 
     def _resolve(self, resolve, robot):
         try:
@@ -242,7 +253,7 @@ class Relay:
         self.last_frame_at = now
         self.frame_times.append(now)
         self._see(snap.bodies)
-        agents_ok, load_ok = self.estimate(snap)
+        agents_ok, load_ok = self.estimate(self.guard.check(snap, now, self))  # bad poses: lost
         if self.recorder is not None:
             self.recorder.mocap(snap)
         if not load_ok:
@@ -266,17 +277,25 @@ class Relay:
                 if link.next_due is not None and now < link.next_due:
                     continue
                 link.next_due = now + period if link.next_due is None else max(link.next_due + period, now - period)
+                self.hello(link, now)
                 m = sense(self.state, i, self.cfg.sensor_range_m, self.radius, self.meas[i])
-                if self.controllers is None:
-                    pkt = self.tx.measurement(link.id, m)
-                else:
-                    vx, vy = self.controllers[i].step(m)
-                    pkt = self.tx.velocity(link.id, vx, vy, 0.0, m.heading)
+                try:  # a value out of range is never signed; no packing error ends the relay
+                    self.guard.check_measurement(m)
+                    if self.controllers is None:
+                        pkt = self.tx.measurement(link.id, m)
+                    else:
+                        vx, vy = self.controllers[i].step(m)
+                        self.guard.check_velocity(vx, vy, 0.0, m.heading)
+                        pkt = self.tx.velocity(link.id, vx, vy, 0.0, m.heading)
+                except (ValueError, OverflowError, struct.error) as e:
+                    self.guard.skip(link.id, e, now, self.warn)
+                    continue
                 self._send(link, pkt)
                 link.sent += 1
                 if link.first_sent_at is None:
                     link.first_sent_at = now
                 link.sent_times.append(now)
+        self.guard.after_frame(self, now)
         self.latencies.append(self.now() - snap.received_s)
 
     def steer(self, now):
@@ -322,6 +341,28 @@ class Relay:
             self._send(link, self.tx.command(link.id, self._cmd, wire.STOP))
             link.stops += 1
 
+    def hello(self, link, now):
+        """Ping a robot whose boot nonce the relay does not know, or that has been silent for
+        PING_SILENT_S (it may have booted again: it refuses packets bound to its old nonce), at
+        most every PING_EVERY_S; the telemetry answering it tells the nonce (on_datagram)."""
+        if self.sock is None or (link.pinged_at is not None and now - link.pinged_at < PING_EVERY_S):
+            return
+        if (self.tx.bound(link.id) is not None and link.telemetry_at is not None
+                and now - link.telemetry_at <= PING_SILENT_S):
+            return
+        link.pinged_at = now
+        self.ping(link)
+
+    def ping(self, link):
+        """One ping to a robot (a robot takes one whatever its nonce), neither recorded nor
+        counted as sent: it asks, it decides nothing. Its cmd_id is 0, so the stops number
+        alike with a socket and without (`pack replay --through relay --check`)."""
+        link.pings += 1
+        try:
+            self.sock.sendto(bytes(self.tx.command(link.id, 0, wire.PING)), link.addr)
+        except OSError:
+            pass  # the setpoint sent right after it to the same address says so (_send)
+
     def _send(self, link, pkt):
         data = bytes(pkt)
         if self.sock is not None:
@@ -344,13 +385,17 @@ class Relay:
                     link.sent_at_telemetry = link.sent
                     link.telemetry_at = self.now()
                     link.telemetry_count += 1
+                    self.tx.bind(sender, self.rx.from_nonce, x["seen"])  # its boot nonce
             if self.recorder is not None:
                 self.recorder.telemetry(sender, x)
 
     def drain(self):
+        """Read the robots' datagrams waiting: DRAIN_MAX and DRAIN_MAX_S at most (the rest
+        waits for the next turn, so a flood cannot hold up the frames)."""
         if self.sock is None:
             return
-        while True:
+        until = time.monotonic() + DRAIN_MAX_S
+        for _ in range(DRAIN_MAX):
             try:
                 data = self.sock.recv(512)
             except (BlockingIOError, socket.timeout):
@@ -358,6 +403,8 @@ class Relay:
             except OSError:
                 return
             self.on_datagram(data)
+            if time.monotonic() >= until:
+                return
 
     # ---- health ---------------------------------------------------------------------------
     def status(self, window_s=1.0):
@@ -384,6 +431,7 @@ class Relay:
         self._news = {}
         if self.frames and mocap_hz < self.cfg.min_mocap_hz:
             out["warnings"].append("mocap rate %.0f Hz is below %.0f Hz" % (mocap_hz, self.cfg.min_mocap_hz))
+        self.guard.status(out)  # stalls
         for link in self.links:
             link.sent_times = [t for t in link.sent_times if t >= cut]
             hz = len(link.sent_times) / window_s
@@ -485,6 +533,8 @@ def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_
     t_end = None if duration_s is None else relay.now() + duration_s
     next_status = relay.now() + status_every_s
     body_names = getattr(source, "body_names", None)  # the bodies the system defines, if it says
+    relay.guard.frames_received = getattr(source, "frames_received", None)  # to tell a stall
+    news = getattr(source, "news", None)  # what the source refused or dropped
     try:
         while (t_end is None or relay.now() < t_end) and not (stop is not None and stop()):
             snap = source.poll(max_poll_s)
@@ -500,6 +550,8 @@ def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_
             if relay.recorder is not None and hasattr(relay.recorder, "flush"):
                 relay.recorder.flush()  # encode and write the recording off the latency path
             if relay.now() >= next_status:
+                for w in news() if news is not None else ():
+                    relay.warn(w)
                 s = relay.status(status_every_s)
                 if relay.recorder is not None:
                     relay.recorder.status(s)

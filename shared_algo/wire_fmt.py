@@ -1,6 +1,9 @@
-"""Payloads of the wire messages: types, enums, layouts, pack and parse (docs/WIRE.md).
-shared_algo.wire frames, signs and numbers them, and re-exports every name here; use that."""
+"""The wire format's layout (docs/WIRE.md): header offsets, ids, sizes, the tag (HMAC-SHA256),
+nonces, and the payloads: types, enums, pack and parse. shared_algo.wire frames, signs and
+numbers packets (Sender), shared_algo.wire_rx checks them (Receiver); shared_algo.wire
+re-exports every name here and in wire_rx: use that."""
 
+import hashlib
 import math
 import struct
 
@@ -12,7 +15,26 @@ except ImportError:
     def const(x):
         return x
 
-HEADER = const(12)  # payloads start at this offset of a packet
+VERSION = const(2)
+KEY_LEN = const(32)
+NONCE_LEN = const(8)
+BROADCAST = const(255)
+HOST = const(240)  # sender id of the relay; robots are 0..239 (a pack uses 0..N_AGENTS-1)
+# Every host tool signs with its own id, 240..HOST_LAST, so each has its own sequence stream at
+# the robot: two tools sharing an id would make the robot drop the one whose numbers are behind.
+HOST_CLI = const(241)   # pack arm / start / stop / estop ...
+HOST_TEST = const(242)  # test harnesses (host-in-the-loop, soak)
+HOST_LAST = const(254)  # the highest host id: a robot takes packets from 240..254 only
+TAG_LEN = const(16)
+MAX_PACKET = const(256)  # longer datagrams are 'long' unread; the largest valid one is 153
+WINDOW = const(32)  # replay window [sequence numbers]
+HEADER = const(32)  # payloads start at this offset of a packet (docs/WIRE.md, Packet):
+# magic 0-1, version 2, type 3, sender 4, dest 5, to_nonce 6-13, from_nonce 14-21, seq 22-29
+# (u64), payload length 30-31 (u16)
+TO_AT = const(6)  # the receiver's nonce as the sender knows it (8 bytes; zeros: not known)
+FROM_AT = const(14)  # the sender's own nonce (8 bytes)
+SEQ_AT = const(22)  # sequence number, u64
+LEN_AT = const(30)  # payload length, u16
 
 MEASUREMENT = const(1)  # relay -> robot (onboard mode): a sensing.Measurement
 VELOCITY = const(2)  # relay -> robot (offboard mode): vx, vy [m/s, world], wz [rad/s], heading
@@ -24,6 +46,7 @@ TYPE_NAMES = (None, "measurement", "velocity", "command", "telemetry", "ack")
 # Command ops. arg: SET_GOAL (x, y) [m]; SET_GAINS {name: value}, names from GAIN_NAMES
 # (wire id = index); SET_CONTROLLER a controller id 0..255; the others None.
 ARM, START, STOP, ESTOP, CLEAR_ESTOP, PING, SET_GOAL, SET_GAINS, SET_CONTROLLER = range(1, 10)
+UNBOUND = (PING, ESTOP, STOP)  # ops a robot takes whatever their nonce and number
 OP_NAMES = (None, "arm", "start", "stop", "estop", "clear_estop", "ping", "set_goal",
             "set_gains", "set_controller")
 GAIN_NAMES = ("k1", "k2", "k3", "v_max", "node_z", "z_tol")
@@ -31,9 +54,9 @@ STATE_NAMES = ("idle", "armed", "running", "stopped", "estop", "fault")  # telem
 MODE_NAMES = ("onboard", "offboard")  # telemetry mode
 RESULT_NAMES = ("ok", "refused", "invalid", "error")  # ack result
 TELEMETRY_FIELDS = ("state", "mode", "wheels", "toggle", "rx", "rejected", "missed",
-                    "last_ack", "fw", "free_heap", "loop_us")
+                    "last_ack", "fw", "free_heap", "loop_us", "seen")
 REASONS = ("short", "long", "magic", "version", "type", "length", "tag", "replayed", "stale",
-           "out_of_order", "not_for_me", "value")
+           "out_of_order", "not_for_me", "value", "sender", "nonce", "memory")
 
 # Fixed part of each payload, by type (little-endian, no padding):
 #   measurement  t f64 [s]; heading, node dx dy z, centre dx dy, goal dx dy f32; n_obs u8;
@@ -41,10 +64,11 @@ REASONS = ("short", "long", "magic", "version", "type", "length", "tag", "replay
 #   velocity     vx vy wz heading f32
 #   command      cmd_id u16, op u8, then the op's argument
 #   telemetry    state mode u8, wheels 3 f32 [rad/s], toggle i8, rx rejected missed u32,
-#                last_ack u16, fw 3 u8, free_heap u32 [bytes], loop_us u32 [us]
+#                last_ack u16, fw 3 u8, free_heap u32 [bytes], loop_us u32 [us], seen u64 (the
+#                newest number the robot took in the stream of the telemetry's destination)
 #   ack          cmd_id u16, result u8
-_FMT = (None, "<d8fB", "<4f", "<HB", "<BB3fbIIIH3BII", "<HB")
-_LEN = (0, 41, 16, 3, 40, 3)
+_FMT = (None, "<d8fB", "<4f", "<HB", "<BB3fbIIIH3BIIQ", "<HB")
+_LEN = (0, 41, 16, 3, 48, 3)
 _OBS = tuple("<%df" % (2 * k) for k in range(MAX_OBS + 1))
 _pack = struct.pack_into
 _unpack = struct.unpack_from
@@ -95,10 +119,10 @@ def put_command(b, cmd_id, op, arg):
 
 
 def put_telemetry(b, state, mode, wheels, toggle, rx, rejected, missed, last_ack, fw, free_heap,
-                  loop_us):
+                  loop_us, seen):
     _pack(_FMT[4], b, HEADER, state, mode, wheels[0], wheels[1], wheels[2], toggle, rx,
-          rejected, missed, last_ack, fw[0], fw[1], fw[2], free_heap, loop_us)
-    return 40
+          rejected, missed, last_ack, fw[0], fw[1], fw[2], free_heap, loop_us, seen)
+    return 48
 
 
 def put_ack(b, cmd_id, result):
@@ -176,3 +200,56 @@ def parse(t, d, n, m):
     if t == ACK and v[1] >= len(RESULT_NAMES):
         return "value"
     return v
+
+
+# -- the tag and the nonces -------------------------------------------------------------------
+def new_nonce():
+    import os
+    while True:
+        n = os.urandom(NONCE_LEN)
+        if any(n):
+            return n
+
+
+def _pads(key):
+    if len(key) > 64:
+        key = hashlib.sha256(key).digest()
+    k = bytes(key) + bytes(64 - len(key))
+    return bytes(x ^ 0x36 for x in k), bytes(x ^ 0x5C for x in k)
+
+
+def mac(pads, msg):
+    # MicroPython's sha256 has no copy(): both passes are hashed anew
+    h = hashlib.sha256(pads[0])
+    h.update(msg)
+    inner = h.digest()
+    h = hashlib.sha256(pads[1])
+    h.update(inner)
+    return h.digest()
+
+
+def hmac_sha256(key, msg):
+    """HMAC-SHA256 (RFC 2104), 32 bytes; MicroPython has no hmac module."""
+    return mac(_pads(key), msg)
+
+
+def key_pads(key):
+    if len(key) != KEY_LEN:
+        raise ValueError("wire key must be 32 bytes (not hex text), got %d" % len(key))
+    if not any(key):
+        raise ValueError("wire key is all zeros (not configured)")
+    return _pads(key)
+
+
+def nonce_of(n):
+    if n is None or len(n) != NONCE_LEN or not any(n):
+        raise ValueError("a nonce is 8 bytes, not all zero (wire.new_nonce()), got %r" % (n,))
+    return bytes(n)
+
+
+def same_nonce(d, o, n):
+    """Whether the 8 bytes of d at o are n (no slice, no allocation)."""
+    for i in range(NONCE_LEN):
+        if d[o + i] != n[i]:
+            return False
+    return True

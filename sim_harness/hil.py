@@ -186,6 +186,7 @@ class Session:
     def __init__(self, clock, key, specs, uplink, seed, reply_timeout_s):
         self.clock = clock
         self.key = key
+        self.nonce = wire.new_nonce()  # the session's, of every robot's link and of _bcast
         self.reply_timeout_s = reply_timeout_s
         self.robots = []
         self.heap, self.mpy = ROBOT_HEAP, False  # the robots' (start)
@@ -208,7 +209,9 @@ class Session:
         self._last_heard = [0.0] * N_AGENTS
         self._tel_wall = [0.0] * N_AGENTS  # monotonic time of the newest telemetry taken in
         self._cmd = 0
-        self._bcast = wire.Sender(key, wire.HOST_TEST, int(time.time() * 1000) & 0xFFFFFFFF)
+        # the broadcast e-stop's own numbering (a robot takes an e-stop whatever its number and
+        # nonce), signed with the session's nonce: each robot's ack of it is its link's
+        self._bcast = wire.Sender(key, wire.HOST_TEST, nonce=self.nonce)
         # realtime motion: world velocity from the newest telemetry, and its integral this tick
         self.vel = [(0.0, 0.0)] * N_AGENTS
         self._acc = [[0.0, 0.0] for _ in range(N_AGENTS)]
@@ -223,7 +226,7 @@ class Session:
     def start(self, cfg, heap, mpy=False):
         self.heap, self.mpy = heap, mpy
         try:
-            self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy))
+            self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy, nonce=self.nonce))
         except RuntimeError as e:  # no micropython, mpy-cross failed, no banner in time
             head, _, rest = str(e).partition("\n")
             if rest:  # "mpy-cross x.py: Traceback ...:\n...", "robot console has no 'pack' ...:\n..."
@@ -262,6 +265,8 @@ class Session:
     def command(self, i, op, arg=None, timeout_s=None):
         """Send robot i a command (captured for replays) and wait for its ack; the result name."""
         r = self.robots[i]
+        if r.tx.bound(r.rid) is None and r.hello(timeout_s or self.reply_timeout_s) is None:
+            return None  # no answer to a ping: it cannot learn the robot's boot nonce
         self._cmd += 1
         pkt = bytes(r.tx.command(r.rid, self._cmd, op, arg))
         self.captured[i].append(pkt)
@@ -635,6 +640,9 @@ def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick
     new_ay = [0.0] * N_AGENTS
     try:
         relay = Relay(cfg, ses.key, sock=sock)
+        for ln in relay.links:  # the relay learns each robot's boot nonce before the first frame
+            relay.ping(ln)
+        _await_telemetry(relay, sock, [0] * len(relay.links), ses.reply_timeout_s, 0)
         with FakeMotive(lambda t: current[0], version=(4, 1), rate_hz=sc.rate_hz, command_port=0,
                         data_port=0, multicast=False, stream=False) as fake:
             source = NatNetSource(server_ip="127.0.0.1", command_port=fake.command_port, up_axis="y",

@@ -198,8 +198,9 @@ def test_set_controller_to_a_module_that_does_not_compile_is_an_error_not_a_cras
 
 @needs_mp
 def test_a_controller_that_does_not_fit_the_heap_at_boot_is_a_config_fault():
-    # trim compiled from source does not fit next to the app at 80 KB (the toggle does)
-    with soak.FirmwareProcess(dict(LOCKSTEP, controller="trim"), heap="80K") as fw:
+    # trim compiled from source does not fit next to the app at 90 KB (the toggle does, at 85 KB:
+    # docs/HEAP.md)
+    with soak.FirmwareProcess(dict(LOCKSTEP, controller="trim"), heap="90K") as fw:
         out = fw.wait_console("refusing to move", 5.0)
         assert re.search(r"config\.json: controller: trim: \S+ line \d+: MemoryError: ", out), out
         assert fw.command(wire.PING) == "ok" and fw.command(wire.ARM) == "refused"
@@ -227,7 +228,7 @@ def test_the_heap_hint_names_mpy_only_without_it():
 
 
 def test_an_mpy_cross_error_is_one_line_with_its_line_number(monkeypatch):
-    def broken(cfg, heap, key, mpy):
+    def broken(cfg, heap, key, mpy, nonce=None):
         raise RuntimeError('mpy-cross shared_algo/mine.py: Traceback (most recent call last):\n'
                            '  File "/src/shared_algo/mine.py", line 24\nSyntaxError: invalid syntax')
     monkeypatch.setattr(hil, "FirmwareProcess", broken)

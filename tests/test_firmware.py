@@ -74,38 +74,50 @@ def test_answers_ping():
         assert "pack-3: idle; onboard toggle/lab" in fw.console()
 
 
-def test_a_restarted_robot_numbers_its_packets_above_the_last_runs():
-    # in lockstep a robot answers thousands of setpoints a second, more than a millisecond clock
-    # counts: a host that keeps its receiver across the restart must still take its packets
+def test_a_host_takes_a_restarted_robots_new_boot_and_refuses_its_earlier_one():
+    # each boot draws a nonce and numbers its packets from 1: a host that keeps its receiver
+    # across the restart takes the new boot's packets (its nonce opens a new stream), after
+    # learning the new nonce from a ping answer, and refuses the earlier boot's, captured
     cfg = dict(LOCKSTEP, port=soak.free_port())
     with Firmware(cfg) as fw:
-        for k in range(5000):
+        for k in range(50):
             assert fw.measurement(example_measurement(t=0.02 * k)) is not None
-        kept, last = fw.rx, fw.rx.seq
+        fw.send(fw.tx.measurement(fw.rid, example_measurement(t=1.0)))
+        captured = fw.sock.recv(512)  # its telemetry, as a sniffer on the network has it
+        kept, first = (fw.tx, fw.rx), bytes(fw.tx.bound(fw.rid))
     with Firmware(cfg) as fw:
-        fw.rx = kept
-        assert fw.command(wire.PING) == "ok", kept.counts()
-        assert (kept.seq - last) & 0xFFFFFFFF < 0x80000000 and kept.counts()["stale"] == 0
+        fw.tx, fw.rx = kept
+        fw.send(fw.tx.measurement(fw.rid, example_measurement()))  # bound to the earlier boot
+        assert fw.expect(wire.TELEMETRY, 0.3) is None
+        assert fw.hello() is not None  # a ping needs no nonce; its answer has the new one
+        assert fw.tx.bound(fw.rid) != first and fw.rx.seq < 10  # numbered from 1 again
+        tel = fw.measurement(example_measurement())
+        assert tel is not None and tel["rejected"] == 1 and tel["rx"] == 2, tel
+        assert fw.rx.decode(captured) == (None, "nonce")  # the earlier boot, refused
+        assert fw.rx.counts()["restarts"] == 1
 
 
 def test_robot_packets_sent_to_a_robot_are_not_answered():
     # telemetry and acks go robot -> host: signed or not, a robot does not take the sender of
     # one for its host (its telemetry would follow it)
     with Firmware(dict(LOCKSTEP, clock="realtime", telemetry_hz=50)) as fw:
-        assert fw.command(wire.PING) == "ok"
+        assert fw.command(wire.CLEAR_ESTOP) == "ok"  # a checked command: we are its peer
         other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             other.bind(("127.0.0.1", 0))
             other.settimeout(0.3)
-            as_robot = wire.Sender(soak.KEY, 4)
-            other.sendto(bytes(as_robot.telemetry(fw.rid, 0, 0, (0.0, 0.0, 0.0), 0, 0, 0, 0, 0, (0, 2, 0), 1, 1)),
-                         fw.addr)
-            other.sendto(bytes(as_robot.ack(fw.rid, 1, 0)), fw.addr)
+            nonce = fw.tx.bound(fw.rid)
+            for who in (4, wire.HOST_CLI):  # as a robot (refused: 'sender'), as a host tool
+                tx = wire.Sender(soak.KEY, who)
+                other.sendto(bytes(tx.telemetry(fw.rid, 0, 0, (0.0, 0.0, 0.0), 0, 0, 0, 0, 0,
+                                                (0, 2, 0), 1, 1, 0, to=nonce)), fw.addr)
+                other.sendto(bytes(tx.ack(fw.rid, 1, 0, to=nonce)), fw.addr)
             with pytest.raises(socket.timeout):
                 other.recv(512)  # nothing comes to the sender of those
         finally:
             other.close()
-        assert fw.expect(wire.TELEMETRY, 1.0) is not None  # it still reports to us
+        tel = fw.expect(wire.TELEMETRY, 1.0)
+        assert tel is not None and tel["rejected"] == 2, tel  # it still reports to us
 
 
 def test_onboard_measurement_gives_the_shared_algo_wheel_speeds():
@@ -261,7 +273,7 @@ def test_forged_packets_get_no_answer_in_lockstep():
         fw.send(forger.measurement(fw.rid, example_measurement()))
         assert fw.expect(wire.TELEMETRY, 0.3) is None
         tel = fw.measurement(example_measurement())
-        assert tel["rejected"] == 1 and tel["rx"] == 3  # arm, start, this measurement
+        assert tel["rejected"] == 1 and tel["rx"] == 4  # the ping that learnt its nonce, arm, start, this
 
 
 @pytest.mark.parametrize("field,value,message", [
@@ -355,8 +367,8 @@ def test_commands_gains_controller_goal_stop():
 
 
 def test_a_controller_that_does_not_fit_the_heap_is_an_error_not_a_crash():
-    # 80 KB runs the toggle compiled from source, not trim (firmware/README.md)
-    with Firmware(LOCKSTEP, heap="80K") as fw:
+    # 90 KB runs the toggle compiled from source (85 KB), not trim (101 KB: docs/HEAP.md)
+    with Firmware(LOCKSTEP, heap="90K") as fw:
         trim = CONTROLLER_IDS.index("trim")
         assert fw.command(wire.SET_CONTROLLER, trim) == "error"
         assert "set_controller trim: out of heap loading it (deploy with --mpy)" in fw.console()

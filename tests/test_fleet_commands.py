@@ -73,7 +73,9 @@ def pack(args):
 
 def test_the_command_sequence(six):
     key, port, fws = six
-    assert pack(["clear-estop"]).returncode == 0
+    # from idle, whatever the tests before left (stopped, armed): an e-stop, then clear it
+    assert pack(["estop"]).returncode == 0 and pack(["clear-estop"]).returncode == 0
+    assert states(key, port) == ["idle"] * 6
     r = pack(["start"])  # from idle: refused, arm first
     assert r.returncode == 1
     assert r.stdout.count("refused") == 6 and r.stdout.count("(not armed: arm it first)") == 6
@@ -164,6 +166,21 @@ def test_estop_broadcast_reaches_a_robot_without_an_address(six, tmp_path):
     assert sorted(acks) == list(range(6))
     assert states(key, port) == ["estop"] * 6
     commands.send("clear-estop", out=[].append)
+
+
+def test_a_command_reaches_a_robot_known_only_by_broadcast(six, tmp_path):
+    """arm needs the robot's boot nonce: a robot without an address is pinged at the broadcast
+    address, and sent the command at the address its answer came from."""
+    key, port, fws = six
+    p = tmp_path / "pack.toml"
+    p.write_text(pack_toml(port, ADDR[:2] + [None] + ADDR[3:]).replace(
+        "[pack]\n", "[pack]\nbroadcast = \"%s\"\n" % ADDR[2]))
+    lines = []
+    acks = commands.send("arm", str(p), out=lines.append)
+    assert re.search(r"robot 2  \(broadcast only\) +ok ", "\n".join(lines)), lines
+    assert all(a.result == "ok" for a in acks.values()) and sorted(acks) == list(range(6))
+    assert states(key, port) == ["armed"] * 6
+    commands.send("stop", out=[].append)
 
 
 def test_the_tools_do_not_disturb_the_relays_stream(six):

@@ -64,7 +64,8 @@ def test_balance_succeeds_with_20_percent_loss_both_ways():
         assert 0.1 < r["dropped"] / r["sent"] < 0.3, r
         # every packet the link let through reached the robot: accepted, or rejected as out of
         # order (overtaken by the next one: only when the host's ticks bunch up under load)
-        assert r["received"] + r["rejected"] == r["sent"] - r["dropped"] + 3, r  # + gains, arm, start
+        # + the ping that learnt its boot nonce, gains, arm, start
+        assert r["received"] + r["rejected"] == r["sent"] - r["dropped"] + 4, r
         assert r["rejected"] <= 8, r
         lost = r["dropped"] + r["rejected"]
         assert lost - 5 <= r["missed"] <= lost, r  # the gaps; drops after the last one unseen
@@ -285,6 +286,11 @@ def test_pack_hil_interrupted_or_terminated_ends_every_robot(tmp_path, sig):
         if p.poll() is None:
             p.kill()
             p.wait(timeout=10)
+            for k in kids:  # it never got to end them: the robots this test made it start
+                try:
+                    os.kill(k, signal.SIGKILL)
+                except OSError:
+                    pass
     assert p.returncode == 130, (p.returncode, err)
     assert b"pack: hil: interrupted" in err
     assert all(gone(k) for k in kids), [k for k in kids if not gone(k)]

@@ -492,7 +492,8 @@ def _run_relay_with_telemetry(tmp_path, relay_mode, robot_mode_of, silent_after=
                 mode = wire.MODE_NAMES.index(robot_mode_of(i))
                 r.on_datagram(bytes(robots[i].telemetry(wire.HOST, state_of(i), mode, (0.0, 0.0, 0.0), 1,
                                                         received_of(i, k), 0,
-                                                        missed_of(i, k), 0, (1, 0, 0), 40000, 800)))
+                                                        missed_of(i, k), 0, (1, 0, 0), 40000, 800, 0,
+                                                        to=r.tx.nonce)))
         if k % 100 == 99:
             line = rl.status_line(r.status(1.0))
     return line

@@ -268,7 +268,11 @@ def test_junk_is_counted_not_raised(serve, client_for, version, multicast):
     c.request_model_defs()
     assert collect(c, 2)
     cases, fuzz = _junk(version)
+    # from the server's own address and data port (a buggy server, or a spoofer): parsed and
+    # counted by reason; from any other port: refused unparsed (test_natnet_hardening.py)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the fake's data socket
+    tx.bind((LO, fake.data_port))
     tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LO))
     tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
     targets = [(LO, c.sockets[0].getsockname()[1])]

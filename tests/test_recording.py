@@ -45,7 +45,7 @@ def session(tmp_path, path, mode="onboard", compression="zstd", frames=20):
             received_s=clock[0], frame_number=1000 + k))
         if k % 5 == 0:
             r.on_datagram(bytes(robot.telemetry(wire.HOST, 2, 0, (0.1, -0.2, 0.3), 1, 10 + k, 0, 0, 3,
-                                                (1, 2, 3), 50000, 900)))
+                                                (1, 2, 3), 50000, 900, 0, to=r.tx.nonce)))
             rec.flush()
     rec.status(r.status())
     r.stop_pack("relay ended")
@@ -84,20 +84,27 @@ def test_session_is_recorded_with_json_schema_channels(tmp_path):
     f3 = by["/mocap/frame"][3]
     assert f3["handled_s"] == f3["received_s"] == pytest.approx(100.0 + 4 / 120)
     assert len(by["/tf"]) == 20 and len(by["/tf"][7]["transforms"]) == len(by["/mocap/frame"][7]["bodies"]) - 1
-    # every packet sent, in order, raw bytes and decoded fields
+    # every packet sent, in order, raw bytes and decoded fields; but the pings that ask each
+    # robot for its boot nonce (they decide nothing: not recorded)
     pk = by["/relay/packet"]
-    assert [bytes.fromhex(p["raw"]) for p in pk] == [d for _a, d in cap.sent]
-    assert [p["robot_id"] for p in pk] == [a[1] - 6000 for a, _d in cap.sent]
-    rx = wire.Receiver(KEY, None)
-    for p, (_a, d) in zip(pk, cap.sent):
+    rx = wire.Receiver(KEY, None)  # a logger: no replay checks
+    pings = [d for _a, d in cap.sent if rx.decode(d)[0] == wire.COMMAND and rx.decode(d)[1][1] == wire.PING]
+    sent = [(a, d) for a, d in cap.sent if d not in pings]
+    assert len(pings) == 6 and not [p for p in pk if p["fields"] and p["fields"].get("op") == "ping"]
+    assert [bytes.fromhex(p["raw"]) for p in pk] == [d for _a, d in sent]
+    assert [p["robot_id"] for p in pk] == [a[1] - 6000 for a, _d in sent]
+    for p, (_a, d) in zip(pk, sent):
         kind, x = rx.decode(d)
-        rx.forget()
-        assert p["type_id"] == kind and p["sender"] == wire.HOST and p["seq"] == int.from_bytes(d[6:10], "little")
+        assert p["type_id"] == kind and p["sender"] == wire.HOST and p["seq"] == int.from_bytes(d[22:30], "little")
+        # bound to robot 2's boot nonce once its telemetry told it; the others never answered
+        assert p["from_nonce"] == r.tx.nonce.hex()
+        assert p["to_nonce"] in ("00" * 8, r.tx.bound(2).hex() if p["robot_id"] == 2 else "00" * 8)
         if kind == wire.MEASUREMENT:
             assert p["fields"]["node_z"] == x.node_z and p["fields"]["n_obs"] == x.n_obs
             assert p["fields"]["obs_dx"] == list(x.obs_dx[:x.n_obs])
         elif kind == wire.COMMAND:
             assert p["fields"]["op"] == "stop" and p["fields"]["cmd_id"] == x[0]
+    assert r.tx.bound(2).hex() in [p["to_nonce"] for p in pk if p["robot_id"] == 2]
     assert pk[0]["mocap_seq"] == 1 and pk[-1]["mocap_seq"] == 20
     stops8 = [p for p in pk if p["mocap_seq"] == 8 and p["type"] == "command"]
     assert [p["robot_id"] for p in stops8] == [4]

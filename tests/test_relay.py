@@ -69,18 +69,21 @@ class Capture:
 
 
 def decoded(cap, port):
-    rx = wire.Receiver(KEY, None)
+    """What the relay sent to the robot at port, decoded; not its pings, which only ask a robot
+    for its boot nonce (none of these stand-in robots answers: every 0.5 s)."""
+    rx = wire.Receiver(KEY, None)  # a logger: no replay checks
     out = []
     for addr, data in cap.sent:
         if addr[1] == port:
             kind, x = rx.decode(data)
             assert kind is not None, x
+            if kind == wire.COMMAND and x[1] == wire.PING:
+                continue
             if kind == wire.MEASUREMENT:
                 x = tuple(round(v, 6) if isinstance(v, float) else v for v in
                           (x.heading, x.node_dx, x.node_dy, x.node_z, x.centre_dx, x.centre_dy, x.goal_dx,
                            x.goal_dy, x.n_obs) + tuple(x.obs_dx[:x.n_obs]) + tuple(x.obs_dy[:x.n_obs]))
             out.append((kind, x))
-            rx.forget()
     return out
 
 
@@ -240,3 +243,55 @@ def test_sim_source_drives_the_relay(tmp_path):
         got = decoded(cap, 6000 + i)
         assert len(got) == 100 and all(k == wire.MEASUREMENT for k, _ in got)
     assert r.tilt_deg < 10.0 + 1e-6
+
+
+def test_the_relay_learns_each_robots_boot_nonce_and_a_new_one_after_a_restart(tmp_path):
+    # docs/WIRE.md, Sessions and replay: the relay pings a robot whose nonce it does not know, or
+    # whose telemetry has gone silent (a restarted robot refuses the packets bound to its old
+    # nonce), at most every PING_EVERY_S, and binds its packets to the nonce the answer carries
+    cfg = make_cfg(tmp_path)
+    ax, ay, hd, nodes = start()
+    clock = [0.0]
+    cap = Capture()
+    r = rl.Relay(cfg, KEY, sock=cap, now=lambda: clock[0])
+    log = wire.Receiver(KEY, None)
+
+    def sent_to(port):
+        out = []
+        for addr, data in cap.sent:
+            if addr[1] == port:
+                kind, x = log.decode(data)
+                out.append(("ping" if kind == wire.COMMAND and x[1] == wire.PING else
+                            wire.TYPE_NAMES[kind], bytes(data[wire.TO_AT:wire.TO_AT + 8])))
+        cap.sent.clear()
+        return out
+
+    def telemetry(boot):
+        tel = (0, 0, (0.0, 0.0, 0.0), 0, 1, 0, 0, 0, (0, 3, 0), 40000, 800, 0)
+        r.on_datagram(bytes(boot.telemetry(wire.HOST, *tel, to=r.tx.nonce)))
+
+    def frames(seconds):
+        for _ in range(int(round(seconds * 100))):
+            clock[0] += 0.01
+            r.on_snapshot(snapshot(ax, ay, hd, nodes, t=clock[0]))
+
+    boot1, boot2 = wire.Sender(KEY, 2, 1), wire.Sender(KEY, 2, 1)  # robot 2, two boots
+    zeros = bytes(8)
+    frames(0.02)
+    assert sent_to(6002)[:2] == [("ping", zeros), ("measurement", zeros)]  # not known yet
+    telemetry(boot1)
+    frames(0.3)
+    got = sent_to(6002)
+    assert got and all(x == ("measurement", boot1.nonce) for x in got), got[:3]
+    frames(0.6)  # then silent (it restarted): pinged again, bound to the old nonce still
+    got = sent_to(6002)
+    assert ("ping", boot1.nonce) in got and got.count(("ping", boot1.nonce)) <= 2, got
+    telemetry(boot2)  # the answer of its new boot
+    frames(0.1)
+    assert set(sent_to(6002)) == {("measurement", boot2.nonce)}
+    old = r.rx.counts()["nonce"]
+    telemetry(boot1)  # the earlier boot's telemetry, replayed: refused, nothing rebound
+    frames(0.05)
+    assert r.rx.counts()["nonce"] == old + 1 and set(sent_to(6002)) == {("measurement", boot2.nonce)}
+    # robot 0 never answered: pinged every 0.5 s (at 0.01, 0.51 and 1.01 s), and never more
+    assert r.links[2].pings == 2 and r.links[0].pings == 3

@@ -12,15 +12,21 @@ KEY = bytes(range(7, 39))
 
 
 def received(sink, robot):
-    """Every datagram waiting at a robot's stand-in socket, decoded: [(kind, x)]."""
-    rx = wire.Receiver(KEY, robot)
+    """Every datagram waiting at a robot's stand-in socket, decoded as a logger does (the
+    stand-in never answers, so the relay binds nothing to a boot nonce), but the pings that ask
+    it for one: [(kind, x)], each addressed to that robot."""
+    rx = wire.Receiver(KEY, None)
     out = []
     while True:
         try:
             data = sink.recv(512)
         except BlockingIOError:
             return out
-        out.append(rx.decode(data))
+        kind, x = rx.decode(data)
+        if kind == wire.COMMAND and x[1] == wire.PING:
+            continue
+        assert kind is None or rx.dest == robot, (robot, rx.dest)
+        out.append((kind, x))
 
 
 def test_pack_relay_end_to_end(tmp_path, capsys):

@@ -39,7 +39,7 @@ def record_session(tmp_path, path, mode="onboard", rate_hz=50.0, frames=240, gap
             received_s=clock[0], frame_number=k + 1))
         if k % 30 == 0:
             r.on_datagram(bytes(robot.telemetry(wire.HOST, 2, 0, (0.0, 0.0, 0.0), 1, k, 0, 0, 0,
-                                                (1, 0, 0), 40000, 800)))
+                                                (1, 0, 0), 40000, 800, 0, to=r.tx.nonce)))
         rec.flush()
     r.stop_pack("relay ended")
     rec.close()
@@ -256,8 +256,9 @@ def test_the_replay_command(tmp_path, capsys):
                     data = s.recv(512)
                 except BlockingIOError:
                     break
-                assert wire.Receiver(KEY, None).decode(data)[0] is not None
-                got += 1
+                kind, x = wire.Receiver(KEY, None).decode(data)
+                assert kind is not None, x
+                got += not (kind == wire.COMMAND and x[1] == wire.PING)  # asks for its nonce: not recorded
         assert got == sum(len(g) for g in rp.read_packets(path).values())
     finally:
         for s in sinks:

@@ -94,6 +94,7 @@ def pack_config(k, ports, key_file, mode="onboard"):
     robots = "".join('[[robots]]\nid = %d\nbody = "%s"\naddress = "127.0.0.1"\nport = %d\n'
                      % (i, robot_body(k, i), ports[i]) for i in range(6))
     text = ('[pack]\npreset = "paper-sim"\nmode = "%s"\nkey_file = "%s"\nrate_hz = 1000\n'
+            'room_m = 100\n'  # ten packs side by side reach 30 m from the origin
             '[mocap]\nsource = "natnet"\n[load]\ncorners = [%s]\n%s'
             % (mode, key_file, ", ".join('"%s"' % corner_body(k, j) for j in range(3)), robots))
     return packconfig.parse(__import__("tomllib").loads(text), "<bench pack %d>" % k)
@@ -300,7 +301,7 @@ def _measure(src, relays, warmup_s, duration_s, rate_hz):
     d = {k: stats1[k] - stats0[k] for k in ("frames", "superseded", "missing_frames", "out_of_order")} \
         if stats0 else {}
     served = (last_frame - first_frame + 1) if first_frame is not None else 0
-    sent = sum(link.sent + link.stops for r in relays for link in r.links)  # all, as the sinks count
+    sent = sum(link.sent + link.stops + link.pings for r in relays for link in r.links)  # all, as the sinks count
     stops = [w for r in relays for w in r.warnings]
     ms = lambda v: None if v is None else 1000.0 * v  # noqa: E731
     return {"window_s": window, "frames_served": served, "frames_handled": handled,

@@ -66,8 +66,8 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
             state = "NO ACK after %d sends" % a.sends
             bad.append(rid)
         else:
-            state = "%-8s %7.2f ms%s" % (a.result, a.ms, "" if a.sends == 1 else
-                                         " (%d sends)" % a.sends)
+            n = a.sends - a.pings  # the pings that learnt its boot nonce are not resends
+            state = "%-8s %7.2f ms%s" % (a.result, a.ms, "" if n <= 1 else " (%d sends)" % n)
             if a.result != "ok":
                 state += "  " + why_refused(tel.get(rid))
         out("  robot %d  %-21s %s" % (rid, where, state))

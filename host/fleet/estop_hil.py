@@ -32,8 +32,11 @@ def _soak():
 
 
 def _relay(key, robots, hz, stop, example):
-    """Measurements to every robot at hz, as the relay would (sender wire.HOST)."""
-    tx = wire.Sender(key, wire.HOST, seq0=time.time_ns() // 1000000)
+    """Measurements to every robot at hz, as the relay would (sender wire.HOST): a robot
+    whose boot nonce it does not know yet is pinged (every 10th period) and learnt from the
+    telemetry that answers."""
+    tx = wire.Sender(key, wire.HOST)
+    rx = wire.Receiver(key, wire.HOST, tx.nonce)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.setblocking(False)
     m = example()
@@ -42,10 +45,14 @@ def _relay(key, robots, hz, stop, example):
     while not stop.is_set():
         m.t = time.monotonic() - t0
         for rid, addr in robots.items():
+            if tx.bound(rid) is None and k % 10 == 0:
+                s.sendto(tx.command(rid, 0, wire.PING), addr)
             s.sendto(tx.measurement(rid, m), addr)
         try:
-            while True:
-                s.recv(512)  # telemetry back: read and drop
+            for _ in range(100):  # telemetry back: its nonce kept, the rest dropped
+                kind, x = rx.decode(s.recv(512))
+                if kind == wire.TELEMETRY:
+                    tx.bind(rx.sender, rx.from_nonce, x["seen"])
         except OSError:
             pass
         k += 1

@@ -11,6 +11,10 @@ app: UnixBoard(folder, ("-i", "main.py"), isig=True, ready=b"pack-0: ") - Ctrl-C
 interrupts it (SIGINT, as a UART Ctrl-C on the ESP32) and -i leaves a REPL, as on the ESP32;
 with isig=False a Ctrl-C is just a byte the running app never reads: a board that cannot be
 entered.
+
+The board's folder holds what a robot's flash holds, its key.hex and its config.json (the WiFi
+password) among it: it is made 0700, and the board writes every file 0600 (micropython runs
+with umask 077), as the pack home is kept; a key.hex or config.json already there is made 0600.
 """
 import os
 import pty
@@ -32,11 +36,25 @@ def find_micropython():
     return here if os.path.exists(here) else shutil.which("micropython")
 
 
+SECRET_FILES = ("key.hex", "config.json")
+
+
+def private_folder(folder):
+    """Make folder (and its parents) if need be; folder 0700, its key.hex and config.json 0600."""
+    os.makedirs(folder, mode=0o700, exist_ok=True)
+    os.chmod(folder, 0o700)
+    for name in SECRET_FILES:
+        p = os.path.join(folder, name)
+        if os.path.isfile(p) and not os.path.islink(p):
+            os.chmod(p, 0o600)
+
+
 def _controlling_tty():
     # in the child: a session of its own with the pty as its terminal, so that the line's
-    # Ctrl-C (with ISIG) reaches it as SIGINT
+    # Ctrl-C (with ISIG) reaches it as SIGINT; what it writes is the owner's only (umask 077)
     import fcntl
     import termios
+    os.umask(0o077)
     os.setsid()
     fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
@@ -47,6 +65,7 @@ class UnixBoard:
         if exe is None:
             raise RuntimeError("micropython (the unix port) not found")
         self.folder = str(folder)
+        private_folder(self.folder)
         master, slave = pty.openpty()
         tty.setraw(slave)
         if isig:
@@ -140,7 +159,6 @@ def main(argv=None):
     ap.add_argument("--heap", default=ROBOT_HEAP,
                     help="micropython -X heapsize (default %s, the robot's)" % ROBOT_HEAP)
     args = ap.parse_args(argv)
-    os.makedirs(args.folder, exist_ok=True)
 
     def end(signum, frame):  # `kill PID`, a closed terminal: end as Ctrl-C does, board and all
         raise KeyboardInterrupt
