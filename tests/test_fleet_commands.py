@@ -13,11 +13,10 @@ import pytest
 from host.fleet import commands, estop_hil, home
 from host.fleet.errors import FleetError
 from host.fleet.link import Link
-from host.fleet.unixboard import find_micropython
 from shared_algo import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 _spec = importlib.util.spec_from_file_location("fleet_soak", ROOT / "firmware" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(soak)
@@ -117,6 +116,70 @@ def test_estop_reaches_all_six_within_100_ms(six):
     commands.send("clear-estop", out=[].append)
 
 
+def test_estop_is_resent_every_10_ms_for_a_second_to_the_silent_robots(tmp_path, monkeypatch):
+    """docs/LAB.md: `pack estop` "sends to each robot's address and to the pack's broadcast
+    address at once, resends every 10 ms to the silent ones for a second". Two robots that never
+    answer and a broadcast address, on loopback: what reaches each, stamped by the kernel as it
+    arrives (the test's own scheduling does not move the times)."""
+    import socket
+    import statistics
+
+    import waiting
+    monkeypatch.setenv("PACK_HOME", str(tmp_path / "home"))
+    key = home.create_key(home.ensure_home() / "key.hex")
+    addrs = ["127.0.0.20", "127.0.0.21", "127.0.0.22"]  # robot 0, robot 1, the broadcast address
+    socks = []
+    try:
+        for a in addrs:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((a, socks[0].getsockname()[1] if len(socks) > 1 else 0))
+            waiting.stamp_arrivals(s)
+        port = socks[0].getsockname()[1]
+        pf = tmp_path / "pack.toml"
+        pf.write_text(pack_toml(port, addrs[:2]).replace(
+            "[pack]\n", "[pack]\nbroadcast = \"%s\"\n" % addrs[2]))
+        r = pack(["estop", "--pack", str(pf)])
+        assert r.returncode == 1, r.stdout + r.stderr
+        got = []
+        for s in socks:
+            arrived = []
+            while True:
+                d = waiting.recv_stamped(s, 0.0)
+                if d is None:
+                    break
+                arrived.append(d)
+            got.append(arrived)
+    finally:
+        for s in socks:
+            s.close()
+    logger = wire.Receiver(key, None)
+    for where, dest, arrived in zip(addrs, (0, 1, wire.BROADCAST), got):
+        cmds = set()
+        for data, _t in arrived:
+            kind, x = logger.decode(data)
+            assert kind == wire.COMMAND and x[1] == wire.ESTOP and logger.dest == dest, (where, kind, x)
+            cmds.add(x[0])
+        assert len(cmds) == 1, (where, cmds)  # one command, sent again and again
+        times = [t for _d, t in arrived]
+        gaps = [b - a for a, b in zip(times, times[1:])]
+        span = times[-1] - times[0] if times else 0.0
+        print("%s: %d e-stops over %.3f s, gaps median %.2f ms, min %.2f, max %.2f" % (
+            where, len(times), span, 1000 * statistics.median(gaps or [0]), 1000 * min(gaps or [0]),
+            1000 * max(gaps or [0])))
+        # every 10 ms (never sooner; on a loaded machine some a few ms later), for a second
+        assert 0.95 <= span <= 1.0, (where, span)
+        assert 80 <= len(times) <= 101, (where, len(times))
+        assert 0.0099 <= statistics.median(gaps) <= 0.0115, (where, gaps)
+        assert min(gaps) >= 0.009, (where, gaps)
+        assert max(gaps) < 0.1, (where, gaps)
+    for rid in (0, 1):  # and the user is told how often it was tried
+        assert re.search(r"robot %d  %s:%d +NO ACK after %d sends\n" % (
+            rid, re.escape(addrs[rid]), port, len(got[rid])), r.stdout), (len(got[rid]), r.stdout)
+    assert r.stderr.strip() == "pack: estop: robots 0 1 did not acknowledge: stop them by hand " \
+        "(power switch)"
+
+
 def test_estop_under_relay_load_host_in_the_loop():
     """The measurement of host/fleet/estop_hil.py, shortened: 10 rounds while a stand-in relay
     sends every robot measurements at 50 Hz (the robots run their controller meanwhile)."""
@@ -190,6 +253,10 @@ def test_the_tools_do_not_disturb_the_relays_stream(six):
     fw = fws[3]
     fw.addr = (ADDR[3], port)  # FirmwareProcess talks to 127.0.0.1 unless told
     assert fw.command(wire.ARM) == "ok" and fw.command(wire.START) == "ok"  # as HOST
+    fw.drain()
+    assert fw.command(wire.PING) == "ok"
+    before = fw.expect(wire.TELEMETRY, 1.0)  # what the robots of this module refused so far
+    assert before is not None
     m = soak.example_measurement()
     fw.drain()
     fw.send(fw.tx.measurement(3, m))
@@ -198,7 +265,8 @@ def test_the_tools_do_not_disturb_the_relays_stream(six):
     assert fw.command(wire.PING) == "ok"
     fw.drain()
     tel = fw.expect(wire.TELEMETRY, 1.0)
-    assert tel is not None and tel["rejected"] == 0 and tel["state"] == 3  # stopped
+    assert tel is not None and tel["state"] == 3  # stopped
+    assert tel["rejected"] == before["rejected"], (before, tel)  # none of these refused
 
 
 def test_a_ping_is_answered_with_the_state_while_a_relay_drives_the_robots(six):
