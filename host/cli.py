@@ -327,18 +327,31 @@ def do_hil(args):
                         "need --clock realtime (lockstep waits for every answer)")
     import signal
 
-    def terminated(signum, frame):  # SIGTERM ends the run like Ctrl-C: every robot is killed
+    def ended(signum, frame):  # Ctrl-C, kill, a closed terminal: the run ends, every robot is killed
         raise KeyboardInterrupt
 
-    old_term = signal.signal(signal.SIGTERM, terminated)
+    # installed whatever this process inherited: started in the background by a shell without
+    # job control, SIGINT comes ignored (Python then raises no KeyboardInterrupt), and a Ctrl-C
+    # or `kill -INT` would have been lost while six robots ran on
+    ends = [x for x in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if x is not None]
+    old_handlers = {x: signal.signal(x, ended) for x in ends}
+    told = []
+
+    def running(t, pack, ses):  # once the robots have taken their commands: the run is on
+        if not told:
+            told.append(t)
+            print("pack: hil: %d robots running (%s, %s); Ctrl-C ends the run" % (
+                len(ses.robots), args.mode, args.clock), file=sys.stderr, flush=True)
+
     try:
         summary, trace = hil.run_hil(sc, mode=args.mode, horizon_s=args.duration_s, clock=args.clock, world=args.world,
                                      link=link, telemetry_hz=args.telemetry_hz,
-                                     reply_timeout_s=args.reply_timeout_s, mpy=args.mpy)
+                                     reply_timeout_s=args.reply_timeout_s, mpy=args.mpy, on_tick=running)
     except hil.HilError as e:
         raise PackError(str(e).splitlines()[0]) from None
     finally:
-        signal.signal(signal.SIGTERM, old_term)
+        for x, h in old_handlers.items():
+            signal.signal(x, h)
     if args.compare:
         ref = runner.run(sc, horizon_s=args.duration_s)
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)

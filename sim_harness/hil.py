@@ -221,12 +221,14 @@ class Session:
 
     # -- processes -----------------------------------------------------------------------------
     def pids(self):
-        return [r.proc.pid for r in self.robots]
+        return [r.proc.pid for r in self.robots if r.proc is not None]
 
     def start(self, cfg, heap, mpy=False):
         self.heap, self.mpy = heap, mpy
         try:
-            self.robots.append(FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy, nonce=self.nonce))
+            # in self.robots from the moment its process exists (started=): a Ctrl-C before the
+            # robot has answered still finds it there, and close() kills it
+            FirmwareProcess(cfg, heap=heap, key=self.key, mpy=mpy, nonce=self.nonce, started=self.robots)
         except RuntimeError as e:  # no micropython, mpy-cross failed, no banner in time
             head, _, rest = str(e).partition("\n")
             if rest:  # "mpy-cross x.py: Traceback ...:\n...", "robot console has no 'pack' ...:\n..."
@@ -241,19 +243,27 @@ class Session:
         return "%s%s\n%s" % (c, heap_hint(c, self.heap, self.mpy), out[-2000:])
 
     def close(self):
-        """Kill every robot by its pid and close the sockets; never raises."""
+        """Kill every robot by its pid and close the sockets. A Ctrl-C (KeyboardInterrupt) that
+        comes meanwhile spares no robot: it is raised once all are killed, never swallowed;
+        nothing else is raised."""
+        interrupted = None
         for r in self.robots:
             try:
                 r.close()
-            except BaseException:  # noqa: BLE001  (one stuck robot must not spare the others)
+            except BaseException as e:  # noqa: BLE001  (one stuck robot must not spare the others)
+                if isinstance(e, KeyboardInterrupt) and interrupted is None:
+                    interrupted = e
                 try:
-                    r.proc.kill()
+                    if r.proc is not None:
+                        r.proc.kill()
                 except OSError:
                     pass
         if self._attacker is not None:
             self._attacker.close()
         if self._sel is not None:
             self._sel.close()
+        if interrupted is not None:
+            raise interrupted
 
     def check_alive(self):
         for r in self.robots:

@@ -43,3 +43,10 @@ def pytest_collection_finish(session):
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     terminalreporter.write_line(_order(config))
+
+
+@pytest.fixture(scope="session")
+def micropython():
+    """The micropython command; missing where the install brings it, the test fails (needs.py)."""
+    import needs
+    return needs.micropython()

@@ -24,6 +24,8 @@ from sim_harness import motive_world, scenario
 from sim_harness.fake_motive import FakeMotive
 from sim_harness.placement import start_configuration
 
+import waiting
+
 KEY = bytes(range(7, 39))
 LO = "127.0.0.1"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -95,6 +97,7 @@ class RelayRig:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             s.bind((LO, 0))
             s.settimeout(0.05)
+            waiting.stamp_arrivals(s)  # arrival times by the kernel: this process's own load is not in them
             self.sinks.append(s)
         key = self.tmp / "pack.key"
         key.write_text(KEY.hex())
@@ -164,15 +167,17 @@ class RelayRig:
         deadline = time.monotonic() + self.duration_s + 30
         while not self._stop.is_set() and time.monotonic() < deadline:
             try:
-                data = s.recv(2048)
-            except socket.timeout:
-                continue
+                got = waiting.recv_stamped(s, 0.05)
             except OSError:
                 return
+            if got is None:
+                continue
+            data, stamp = got
             kind, x = decode(data)
             if kind == wire.MEASUREMENT:
                 x = (x.t, meas_values(x), x)
-            self.got[i].append((time.monotonic(), kind, x))
+            # its arrival, on time.monotonic()'s clock
+            self.got[i].append((stamp - time.time() + time.monotonic(), kind, x))
 
     # ---- what happened ------------------------------------------------------------------------
     def stderr(self):

@@ -23,7 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("firmware_soak_bad", ROOT / "firmware" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(soak)
-needs_mp = pytest.mark.skipif(soak.find_micropython() is None, reason="micropython not installed")
+needs_mp = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 
 GEOM = {"wheel_radius_m": 0.03, "base_radius_m": 0.1, "max_wheel_speed_rad_s": 10.0,
         "wheel_offset_rad": 0.3}
@@ -228,7 +228,7 @@ def test_the_heap_hint_names_mpy_only_without_it():
 
 
 def test_an_mpy_cross_error_is_one_line_with_its_line_number(monkeypatch):
-    def broken(cfg, heap, key, mpy, nonce=None):
+    def broken(cfg, heap, key, mpy, nonce=None, started=None):
         raise RuntimeError('mpy-cross shared_algo/mine.py: Traceback (most recent call last):\n'
                            '  File "/src/shared_algo/mine.py", line 24\nSyntaxError: invalid syntax')
     monkeypatch.setattr(hil, "FirmwareProcess", broken)

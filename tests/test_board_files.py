@@ -9,9 +9,9 @@ import sys
 import pytest
 
 from host.fleet import deploy
-from host.fleet.unixboard import UnixBoard, find_micropython
+from host.fleet.unixboard import UnixBoard
 
-pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

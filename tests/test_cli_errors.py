@@ -111,8 +111,9 @@ def test_sim_json_is_written_besides_the_summary(tmp_path, capsys):
     extra = tmp_path / "more" / "s.json"
     rc = main(["sim", "--scenario", "balance", "--duration-s", "1", "--out", str(tmp_path), "--json", str(extra)])
     out = capsys.readouterr().out
-    assert rc in (0, 2)
-    assert json.loads((tmp_path / "balance.json").read_text()) == json.loads(extra.read_text())
+    assert rc == 0, out  # balance is below 2 degrees after 0.68 s: a success within the second
+    summary = json.loads((tmp_path / "balance.json").read_text())
+    assert summary == json.loads(extra.read_text()) and summary["success"] is True
     assert str(tmp_path / "balance.json") in out and str(extra) in out
 
 

@@ -131,7 +131,12 @@ def test_compare_grid_and_table():
                               progress=False)
     assert len(rep["cells"]) == 2 * 1 * 2 * 3
     for c in rep["cells"]:
-        assert c["trials"] == 3 and 0.0 <= c["success_rate"] <= 1.0
+        # docs/RESULTS.md: trim and the oracle cross 2 degrees within 0.6 s in every trial, the
+        # toggle too but for `wide` placements with 2 mm of noise, where it takes 4.5 s (median
+        # of 1,000): none of these 3 s trials gets there
+        slow = (c["controller"], c["placement"], c["noise_mm"]) == ("toggle", "wide", 2.0)
+        assert c["trials"] == 3 and c["success_rate"] == (0.0 if slow else 1.0), c
+        assert c["failures"] == ({"never_below_2deg": 3} if slow else {}), c
         for k in ("below_2deg_s", "stays_below_s", "node_error_end_mm", "travel_m"):
             assert set(c[k]) >= {"median", "p95"}
         if c["controller"] == "oracle":

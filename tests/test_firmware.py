@@ -162,38 +162,140 @@ def test_config_params_set_the_robots_controller():
             assert math.hypot(vx, vy) <= 0.05 + 1e-9
 
 
-def test_offboard_velocity_gives_the_expected_wheel_speeds():
-    om = omni()
-    out = [0.0, 0.0, 0.0]
-    with Firmware(dict(LOCKSTEP, mode="offboard")) as fw:
+# Wheel speeds worked out by hand (shared_algo/omni.py's geometry: r = 0.03 m, R = 0.1 m here;
+# wheel k at a_k = offset + k * 120 deg in the body frame; w_k = (-sin a_k vx + cos a_k vy +
+# R wz) / r for the body-frame twist), not by the Omni the robot runs.
+S3 = 0.8660254037844386  # sin(120 deg)
+
+
+def test_offboard_velocity_gives_the_wheel_speeds_worked_out_by_hand():
+    cases = [  # (vx, vy [m/s, world], wz [rad/s], heading [rad]) -> wheels [rad/s], offset 0
+        ((0.06, 0.0, 0.0, 0.0), (0.0, -2.0 * S3, 2.0 * S3)),  # straight ahead: wheel 0 still
+        ((0.0, 0.0, 1.5, 0.0), (5.0, 5.0, 5.0)),  # on the spot: R wz / r each
+        ((0.03, 0.0, 0.0, math.pi / 2), (-1.0, 0.5, 0.5)),  # world +x is its right (body -y)
+        ((0.06, 0.0, 0.0, math.pi), (0.0, 2.0 * S3, -2.0 * S3)),  # ... its back
+        ((0.6, 0.0, 0.0, 0.0), (0.0, -10.0, 10.0)),  # 17.3 rad/s asked: all scaled to the 10 limit
+    ]
+    with Firmware(dict(LOCKSTEP, mode="offboard", wheel_offset_rad=0.0)) as fw:
         running(fw)
-        for v in ((0.05, -0.02, 0.3, 1.0), (0.0, 0.1, 0.0, -2.0), (2.0, 1.0, 0.0, 0.5)):
+        for v, want in cases:
             tel = fw.velocity(*v)
             assert tel is not None and tel["mode"] == 1
-            om.drive(f32(v[0]), f32(v[1]), f32(v[2]), f32(v[3]), out)
-            assert close(tel["wheels"], out), (v, tel["wheels"], out)
-        # the last one is far too fast: limited to the configured max wheel speed
-        assert max(abs(w) for w in tel["wheels"]) == pytest.approx(10.0, rel=1e-6)
+            assert close(tel["wheels"], want), (v, tel["wheels"], want)
         # offboard does not obey measurements; lockstep still answers them (mode in telemetry)
         tel2 = fw.measurement(example_measurement())
         assert tel2["mode"] == 1 and tel2["wheels"] == tel["wheels"]
+    with Firmware(dict(LOCKSTEP, mode="offboard")) as fw:  # wheel 0 at 0.3 rad
+        running(fw)
+        # along wheel 0's axle: it slides, still; w_k = v sin(a_0 - a_k) / r for the others
+        tel = fw.velocity(0.06 * math.cos(0.3), 0.06 * math.sin(0.3), 0.0, 0.0)
+        assert close(tel["wheels"], (0.0, -2.0 * S3, 2.0 * S3)), tel["wheels"]
+
+
+def test_onboard_toggle_gives_the_wheel_speeds_worked_out_by_hand():
+    """Robot 3 (the lab preset: k1 0.08 m/s, desired height 0.44 m +- 0.02, v_max 0.1), at its
+    goal, nothing near, on its own side of the Fig. 10 line (0.2 m in), its node's floor
+    projection 0.2 m ahead (+x): Eq. 6 is k1 * delta * v_b_hat alone."""
+    k1 = 0.08
+    w_ahead = (0.0, -k1 / 0.03 * S3, k1 / 0.03 * S3)  # (k1, 0) in the body frame, offset 0
+    w_back = tuple(-w for w in w_ahead)
+    steps = [  # node height, heading -> toggle, wheels
+        (0.40, 0.0, 1, w_ahead),   # below: towards the projection (lifts, Sec. IV.B)
+        (0.39, 0.0, -1, w_back),   # it fell instead: the toggle flips, away
+        (0.395, 0.0, -1, w_back),  # it rises now: keep going
+        (0.40, math.pi / 2, -1, (k1 / 0.03, -0.5 * k1 / 0.03, -0.5 * k1 / 0.03)),  # world -x: body +y
+    ]
+    with Firmware(dict(LOCKSTEP, wheel_offset_rad=0.0)) as fw:
+        running(fw)
+        for i, (z, heading, toggle, want) in enumerate(steps):
+            m = example_measurement(node_z=z, t=0.02 * i, n_obs=0)
+            m.heading = heading
+            m.node_dx, m.node_dy = 0.2, 0.0
+            m.centre_dx, m.centre_dy = 0.2, -0.3
+            m.goal_dx = m.goal_dy = 0.0
+            tel = fw.measurement(m)
+            assert tel is not None, fw.console()
+            assert tel["toggle"] == toggle and close(tel["wheels"], want), (i, tel, want)
+
+
+# How late after its timeout a robot's telemetry may show the wheels stopped: one telemetry
+# period (10 ms at 100 Hz), and the scheduling of the robot's process on a loaded 2-core machine
+# (measured: docs/TIMING.md). The robot's clock counts whole milliseconds, so "250 ms since the
+# last setpoint" can be 249.x ms of real time: the lower bound is 1 ms short.
+TIMEOUT_MARGIN_S = 0.1
+# firmware/fwconfig.py's default, and app.py's own when a Robot is given a config without one
+DEFAULT_TIMEOUT_S = 0.25
+
+# a Robot made from a config that has no timeout_ms at all: app.py's fallback, not fwconfig's
+_NO_TIMEOUT_IN_CONFIG = """import sys
+sys.path.insert(0, %(firmware)r)
+sys.path.append(%(root)r)
+import app, fwconfig, hal_unix
+hal = hal_unix.Hal(sys.argv)
+cfg, errors = fwconfig.load(hal.config_path(), hal)
+del cfg["timeout_ms"]
+errors += hal.setup(cfg)
+app.Robot(hal, cfg, errors).run()
+"""
+
+
+def halt_after_last_setpoint(fw, give_up_s=3.0):
+    """Send a running offboard robot one velocity, then nothing: (seconds from just before it was
+    sent to the arrival of the last telemetry still showing the wheels turning, ... to the first
+    showing them stopped (None: still turning after give_up_s), that telemetry). Arrival times
+    are the kernel's (waiting.recv_stamped): the test process's own scheduling does not count."""
+    import waiting
+    fw.drain()
+    waiting.stamp_arrivals(fw.sock)
+    pkt = bytes(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
+    t_sent = time.time()
+    fw.send(pkt)
+    last_moving = None
+    while time.time() - t_sent < give_up_s:
+        got = waiting.recv_stamped(fw.sock, t_sent + give_up_s - time.time())
+        if got is None:
+            break
+        k, tel = fw.rx.decode(got[0])
+        if k != wire.TELEMETRY:
+            continue
+        if any(tel["wheels"]):
+            last_moving = got[1] - t_sent
+        elif last_moving is not None:
+            return last_moving, got[1] - t_sent, tel
+    return last_moving, None, None
+
+
+@pytest.mark.parametrize("where", ["fwconfig", "app"])
+def test_the_default_timeout_stops_the_motors_250_ms_after_the_last_setpoint(where, tmp_path):
+    """No timeout_ms in the config (fwconfig.py's default), or a Robot given a config without
+    the field (app.py's fallback): the wheels turn until 250 ms after the last valid setpoint
+    and are stopped within TIMEOUT_MARGIN_S of it."""
+    main = None
+    if where == "app":
+        main = tmp_path / "robot_without_timeout.py"
+        main.write_text(_NO_TIMEOUT_IN_CONFIG % {"firmware": str(ROOT / "firmware"), "root": str(ROOT)})
+    cfg = dict(GEOM, id=1, mode="offboard", telemetry_hz=100)
+    assert "timeout_ms" not in cfg
+    with Firmware(cfg, main=main) as fw:
+        running(fw)
+        moving, halted, tel = halt_after_last_setpoint(fw)
+        print("\n%s: last setpoint -> last telemetry turning %s ms, first stopped %s ms" % (
+            where, moving and round(1000 * moving, 1), halted and round(1000 * halted, 1)))
+        assert moving is not None, fw.console()
+        assert halted is not None, "wheels still turning 3 s after the last setpoint: %s" % fw.console()
+        assert DEFAULT_TIMEOUT_S - 0.001 <= halted < DEFAULT_TIMEOUT_S + TIMEOUT_MARGIN_S, (moving, halted)
+        assert tel["state"] == wire.STATE_NAMES.index("running")  # a new setpoint moves it
 
 
 def test_no_packet_for_longer_than_timeout_stops_the_wheels():
-    cfg = dict(GEOM, id=1, mode="offboard", timeout_ms=150, telemetry_hz=50)
+    cfg = dict(GEOM, id=1, mode="offboard", timeout_ms=150, telemetry_hz=100)
     with Firmware(cfg) as fw:
         running(fw)
-        fw.send(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
-        t_sent = time.monotonic()
-        moving = wait_telemetry(fw, lambda t: any(t["wheels"]))
-        assert moving is not None, fw.console()
-        stopped = wait_telemetry(fw, lambda t: not any(t["wheels"]))
-        dt = time.monotonic() - t_sent
-        assert stopped is not None, fw.console()
-        # the robot's clock counts whole milliseconds: "150 ms since the last setpoint" can be
-        # 149.x ms of real time (seen once: 0.14975 s)
-        assert 0.149 <= dt < 1.0, dt
-        assert stopped["state"] == wire.STATE_NAMES.index("running")  # a new setpoint moves it
+        moving, halted, tel = halt_after_last_setpoint(fw)
+        assert moving is not None and halted is not None, fw.console()
+        assert 0.149 <= halted < 0.15 + TIMEOUT_MARGIN_S, (moving, halted)
+        assert tel["state"] == wire.STATE_NAMES.index("running")  # a new setpoint moves it
+        fw.sock.settimeout(1.0)
         fw.send(fw.tx.velocity(fw.rid, 0.05, 0.0, 0.0, 0.0))
         assert wait_telemetry(fw, lambda t: any(t["wheels"])) is not None
 
@@ -575,8 +677,8 @@ print("ESP32 HAL OK")
 '''
 
 
-def test_esp32_hal_under_micropython_with_stand_in_machine_and_network():
-    exe = soak.find_micropython()
+def test_esp32_hal_under_micropython_with_stand_in_machine_and_network(micropython):
+    exe = micropython
     with tempfile.TemporaryDirectory() as d:
         for name, text in _STUBS.items():
             with open(os.path.join(d, name), "w") as f:

@@ -20,6 +20,8 @@ from host.fleet import commands, home
 from host.replay import read_packets
 from shared_algo import wire
 
+import waiting
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("sessions_soak", ROOT / "firmware" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
@@ -99,25 +101,42 @@ def state(fw):
 
 def replay(fw, packets, hz=50.0):
     """Send the captured packets to the robot from an attacker's socket of its own, at hz;
-    returns what came back to it, decoded without the key's replay checks."""
+    returns what came back to it, decoded without the key's replay checks. Then a ping of the
+    test's own (sender wire.HOST_LAST, used by nothing else here): the robot answers in order, so
+    once its ack is back every answer to the capture is too; the ping's answers are left out."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     s.setblocking(False)
     back = []
     logger = wire.Receiver(fw.key, None)
+    marker = wire.Sender(fw.key, wire.HOST_LAST)
+
+    def take():
+        k, x = logger.decode(s.recv(512))
+        if logger.dest == wire.HOST_LAST:
+            return k == wire.ACK
+        back.append((k, x))
+        return False
     try:
-        for i, p in enumerate(packets):
+        for p in packets:
             s.sendto(p, fw.addr)
-            # each packet's answers within its 1/hz; the last one's within half a second
-            t_end = time.monotonic() + (1.0 / hz if i + 1 < len(packets) else 0.5)
+            t_end = time.monotonic() + 1.0 / hz  # the pace of the capture
             while time.monotonic() < t_end:
                 try:
-                    back.append(logger.decode(s.recv(512)))
+                    take()
                 except BlockingIOError:
                     time.sleep(0.001)
+        s.sendto(bytes(marker.command(fw.rid, 1, wire.PING)), fw.addr)
+        t_end = time.monotonic() + 10.0
+        while time.monotonic() < t_end:
+            try:
+                if take():
+                    return back
+            except BlockingIOError:
+                time.sleep(0.001)
+        raise AssertionError("the robot did not answer a ping after the capture: %s" % fw.console())
     finally:
         s.close()
-    return back
 
 
 def refused(packets, key):
@@ -245,8 +264,8 @@ def test_many_sender_ids_do_not_crash_the_robot_at_a_100_kb_heap(pack_home):
                 tx = wire.Sender(key, sid)
                 for dest in (fw.rid, wire.BROADCAST):
                     s.sendto(bytes(tx.velocity(dest, 0.0, 0.0, 0.0, 0.0, to=nonce)), fw.addr)
-                if sid % 8 == 7:
-                    time.sleep(0.005)  # not a flood: every one is read and decoded
+                if sid % 8 == 7:  # not a flood: the robot reads these 16 before the next ones
+                    waiting.wait_read(fw.port)
         finally:
             s.close()
         st, wheels, tel = state(fw)

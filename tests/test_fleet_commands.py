@@ -167,11 +167,15 @@ def test_estop_is_resent_every_10_ms_for_a_second_to_the_silent_robots(tmp_path,
         print("%s: %d e-stops over %.3f s, gaps median %.2f ms, min %.2f, max %.2f" % (
             where, len(times), span, 1000 * statistics.median(gaps or [0]), 1000 * min(gaps or [0]),
             1000 * max(gaps or [0])))
-        # every 10 ms (never sooner; on a loaded machine some a few ms later), for a second
+        # every 10 ms for a second: one round to every silent robot and the broadcast address,
+        # each round 10 ms after the last began. On a loaded 2-core machine (docs/TIMING.md) a
+        # round starts up to 25 ms late now and then (86 to 99 sends, over 0.985 s and more,
+        # gaps 10.1-10.2 ms median, at most 34 ms), and a packet delayed inside its round makes
+        # the next gap short (1 ms seen): so the count and the median, not the shortest gap,
+        # tell a schedule faster than 10 ms
         assert 0.95 <= span <= 1.0, (where, span)
         assert 80 <= len(times) <= 101, (where, len(times))
         assert 0.0099 <= statistics.median(gaps) <= 0.0115, (where, gaps)
-        assert min(gaps) >= 0.009, (where, gaps)
         assert max(gaps) < 0.1, (where, gaps)
     for rid in (0, 1):  # and the user is told how often it was tried
         assert re.search(r"robot %d  %s:%d +NO ACK after %d sends\n" % (

@@ -27,7 +27,7 @@ from shared_algo.controller import CONTROLLERS
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PASSWORD = "w1fi-secret-deploy"
 N = len(firmware.board_files("linux")) + 2  # files on a unix "board": modules, config, key
-pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 
 
 def free_udp_port():
@@ -330,7 +330,6 @@ def test_the_deploy_list_is_what_the_firmware_imports(platform, hal):
     assert got == want
 
 
-@pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
 def test_killing_a_stand_in_board_by_its_pid_ends_its_micropython_too(tmp_path):
     # LAB.md starts the boards in the background: `kill PID` must not leave the robot running
     import re

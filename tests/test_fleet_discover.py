@@ -16,12 +16,11 @@ import time
 import pytest
 
 from host.fleet import commands, discover, home, mdns
-from host.fleet.unixboard import find_micropython
 from shared_algo import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LO = ["127.0.0.1"]
-pytestmark = pytest.mark.skipif(find_micropython() is None, reason="micropython not installed")
+pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 _spec = importlib.util.spec_from_file_location("fleet_soak_d", ROOT / "firmware" / "soak.py")
 soak = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(soak)

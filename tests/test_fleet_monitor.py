@@ -25,16 +25,20 @@ def test_socket_url_lines_stamped_logged_and_nothing_written(tmp_path):
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
     received = []
+    opened, shown = threading.Event(), threading.Event()
 
     def board():
         srv.settimeout(10)
         c, _ = srv.accept()
         with c:
-            time.sleep(0.2)  # pyserial drops what is waiting as it opens the port
+            # pyserial drops what is waiting as it opens the port: the board speaks once the
+            # monitor says it has opened it
+            assert opened.wait(10)
             c.sendall(BOOT[:40])  # a line split over two writes keeps its first timestamp
+            assert shown.wait(10)  # the first write read and stamped: the second comes 0.2 s later
             time.sleep(0.2)
             c.sendall(BOOT[40:] + b">>> ")  # a prompt without a newline shows after a pause
-            c.settimeout(1.5)
+            c.settimeout(10)  # until the monitor closes its end (recv gives b"")
             try:
                 while True:
                     d = c.recv(100)
@@ -48,7 +52,15 @@ def test_socket_url_lines_stamped_logged_and_nothing_written(tmp_path):
     th.start()
     url = "socket://127.0.0.1:%d" % srv.getsockname()[1]
     lines = []
-    readers = monitor.monitor([url], log_dir=str(tmp_path), duration_s=1.4, out=lines.append)
+
+    def out(line):
+        lines.append(line)
+        if line.startswith("monitor: %s, read-only" % url):
+            opened.set()
+        if line.endswith("pack: boot, reset cause: power on"):
+            shown.set()
+    # 0.2 s between the writes and 0.5 s before the prompt shows: 2.5 s leaves room on a loaded machine
+    readers = monitor.monitor([url], log_dir=str(tmp_path), duration_s=2.5, out=out)
     th.join(timeout=10)
     srv.close()
     assert received == []  # read-only: not a byte to the board
@@ -76,12 +88,14 @@ def test_pty_device_read_only(tmp_path):
     name = os.ttyname(s)
     try:
         r = subprocess.Popen([sys.executable, "-m", "host.fleet", "monitor", "--port", name,
-                              "--log-dir", str(tmp_path), "--duration-s", "1.5"],
+                              "--log-dir", str(tmp_path), "--duration-s", "3"],
                              cwd=os.path.dirname(os.path.dirname(__file__)),
+                             env=dict(os.environ, PYTHONUNBUFFERED="1"),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(0.8)
+        first = r.stdout.readline()  # "monitor: PORT, read-only; ...": it has the port open
         os.write(m, BOOT)
         out, err = r.communicate(timeout=30)
+        out = first + out
         assert r.returncode == 0, err
         assert "pack-0: idle; onboard toggle/lab" in out
         assert out.splitlines()[0].startswith("monitor: %s, read-only; logging to %s" % (

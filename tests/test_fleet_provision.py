@@ -110,11 +110,8 @@ def test_new_key_is_random_and_replaces(tmp_path, env):
     assert k1.hex() not in r.stdout + r.stderr and k2.hex() not in r.stdout + r.stderr
 
 
-def test_configs_pass_the_firmware_check_on_micropython(tmp_path, env):
-    from host.fleet.unixboard import find_micropython
-    exe = find_micropython()
-    if exe is None:
-        pytest.skip("micropython not installed")
+def test_configs_pass_the_firmware_check_on_micropython(tmp_path, env, micropython):
+    exe = micropython
     assert pack_cmd(["provision", "--pack", str(write_pack(tmp_path))], env).returncode == 0
     script = tmp_path / "check.py"
     # the ESP32 HAL's rules (hal_esp32 imports machine, absent on the unix port): REQUIRED and

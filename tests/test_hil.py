@@ -1,9 +1,15 @@
 """Host-in-the-loop: six unchanged firmware instances on the real MicroPython unix port, the
-simulator as their world, in lockstep over UDP on loopback."""
+simulator as their world, in lockstep over UDP on loopback. The agreement with the pure
+simulation is checked at what the README claims: 1e-8 m on `balance` (4e-9 m measured), within
+5 mm over trim's obstacle course (4.9 mm: float32 on the wire)."""
 import json
 import re
 
 import pytest
+
+# README: lockstep "matches the pure simulation to 1e-8 m on `balance`"; the toggle's obstacle
+# course, not claimed there, measured 4.0e-7 m (onboard) and 1.6e-7 m (offboard)
+AGREES_M = {"balance": 1e-8, "obstacle-course": 1e-6}
 
 from host.cli import main
 from registry_names import robot_names
@@ -23,8 +29,17 @@ def test_scenario_succeeds_and_matches_pure_simulation(name, mode):
         assert r["sent"] == r["answered"] == ticks
         assert r["rejected"] == 0 and r["missed"] == 0
     ref = runner.run(sc)
-    assert hil.max_deviation_m(trace, ref.trace) < 1e-3  # same controller, same inputs
+    assert hil.max_deviation_m(trace, ref.trace) < AGREES_M[name]  # same controller, same inputs
     assert summary["final_tilt_deg"] < 2.0
+
+
+def test_trim_on_the_obstacle_course_stays_within_5_mm_of_the_simulation():
+    # README: "within 5 mm over trim's obstacle course: float32 on the wire" (4.9 mm measured)
+    sc = scenario.load("obstacle-course")
+    sc.controller = "trim"
+    summary, trace = hil.run_hil(sc, mpy=True)
+    assert summary["success"], summary["failures"]
+    assert hil.max_deviation_m(trace, runner.run(sc).trace) < 5e-3
 
 
 def test_cli_hil_runs_trim_on_the_robots_as_deployed(tmp_path, capsys):
@@ -35,7 +50,7 @@ def test_cli_hil_runs_trim_on_the_robots_as_deployed(tmp_path, capsys):
     assert rc == 0
     rep = json.loads(out.read_text())
     assert rep["success"] and rep["settle_s"] < 1.0
-    assert rep["max_deviation_from_sim_m"] < 1e-6
+    assert rep["max_deviation_from_sim_m"] < AGREES_M["balance"]  # 7.4e-9 m measured
     assert all(r["rejected"] == 0 and r["missed"] == 0 for r in rep["per_robot"])
     assert "robot 5: sent 750, answered 750" in capsys.readouterr().out
     rc = main(["hil", "--controller", "oracle", "--json", str(out)])
@@ -51,8 +66,10 @@ def test_cli_hil_writes_report(tmp_path, capsys):
     rep = json.loads(out.read_text())
     for k in ("success", "robots", "interpreter", "mode", "settle_s", "final_tilt_deg", "goal_error_m", "per_robot"):
         assert k in rep
-    assert rep["max_deviation_from_sim_m"] < 1e-3
-    assert "robot 5: sent 150, answered 150" in capsys.readouterr().out
+    assert rep["max_deviation_from_sim_m"] < AGREES_M["balance"]
+    out = capsys.readouterr().out
+    assert "robot 5: sent 150, answered 150" in out
+    assert "largest deviation from the pure simulation: %.2e m" % rep["max_deviation_from_sim_m"] in out
 
 
 @pytest.mark.parametrize("mode", ["onboard", "offboard"])
@@ -85,7 +102,7 @@ def test_onboard_robots_take_the_controllers_own_parameters_from_their_config():
     s, trace = hil.run_hil(sc, horizon_s=3.0, mpy=True)
     assert s["success"] or s["failures"] == ["goal_not_reached"], s["failures"]
     ref = runner.run(sc, horizon_s=3.0)
-    assert hil.max_deviation_m(trace, ref.trace) < 1e-6  # the robots ran with these values
+    assert hil.max_deviation_m(trace, ref.trace) < AGREES_M["balance"]  # they ran with these values
     default = scenario.load("balance")
     default.controller = "trim"
     assert hil.max_deviation_m(trace, runner.run(default, horizon_s=3.0).trace) > 1e-3

@@ -42,8 +42,8 @@ def still(trace, i, k0):
 def test_balance_succeeds_with_20_percent_loss_both_ways():
     sc = scenario.load("balance")
     link = {"loss": 0.2, "delay_ms": 5, "jitter_ms": 3, "uplink": True, "seed": 1}
-    s, _ = hil.run_hil(sc, clock="realtime", horizon_s=8.0, link=link)
-    print("\n20%% loss both ways, 5 ms + U(0, 3) ms, 8 s of balance: success %s, below 2 deg after "
+    s, _ = hil.run_hil(sc, clock="realtime", horizon_s=15.0, link=link)
+    print("\n20%% loss both ways, 5 ms + U(0, 3) ms, 15 s of balance: success %s, below 2 deg after "
           "%.2f s, final tilt %.2f deg, %d late ticks (worst lag %.1f ms)" % (
               s["success"], s["settle_s"], s["final_tilt_deg"], s["late_ticks"], s["max_tick_lag_ms"]))
     for r in s["per_robot"]:
@@ -53,14 +53,16 @@ def test_balance_succeeds_with_20_percent_loss_both_ways():
     assert s["success"], s["failures"]
     # Real time: the link's drops are seeded, but which tick a robot acts on, and how long it
     # holds its wheels, follow the machine's scheduling, and the toggle rule's flips follow
-    # those. Measured over 68 runs, most with one or two more busy processes: below 2 deg after
-    # 0.66-0.80 s in 62, 1.5-3.5 s in 5 (a wrong flip or two on the way down; one of them a CI
-    # run), not within the 8 s in one with both cores oversubscribed (two more simulator
-    # workers beside the six robots). So the bar: it levels well within the 8 s and stays level.
-    assert s["clock"] == "realtime" and s["final_tilt_deg"] < 2.0 and s["settle_s"] < 6.0
-    assert s["stays_below_s"] is not None and s["stays_below_s"] < 6.0
+    # those. Measured over 68 runs of 8 s, most with one or two more busy processes: below 2 deg
+    # after 0.66-0.80 s in 62, 1.5-3.5 s in 5 (a wrong flip or two on the way down; one of them
+    # a CI run), not within the 8 s in one with both cores oversubscribed (two more simulator
+    # workers beside the six robots); with two busy loops and a second copy of the suite beside
+    # it (docs/TIMING.md), 0.66-0.84 s in 22 runs, and 5.06 s in one more. So the bar is the
+    # paper's, not a tighter one of ours: below 2 degrees within 15 s, and level at the end.
+    assert s["clock"] == "realtime" and s["final_tilt_deg"] < 2.0 and s["settle_s"] < 15.0
+    assert s["stays_below_s"] is not None and s["stays_below_s"] < 15.0
     for r in s["per_robot"]:
-        assert r["sent"] == 400
+        assert r["sent"] == 750
         assert 0.1 < r["dropped"] / r["sent"] < 0.3, r
         # every packet the link let through reached the robot: accepted, or rejected as out of
         # order (overtaken by the next one: only when the host's ticks bunch up under load)
@@ -83,10 +85,11 @@ def test_robot_whose_packets_stop_halts_within_300_ms():
 
     s, trace = hil.run_hil(sc, clock="realtime", horizon_s=1.5, on_tick=on_tick)
     (h,) = s["halts"]
-    print("\nrobot 3 cut at t=%.2f s: last packet sent -> first telemetry with zero wheels %.1f ms"
-          % (h["cut_t"], 1000 * h["halt_s"]))
+    print("\nrobot 3 cut at t=%.2f s: last packet sent -> first telemetry with zero wheels %s"
+          % (h["cut_t"], "never" if h["halt_s"] is None else "%.1f ms" % (1000 * h["halt_s"])))
     assert h["robot"] == 3 and h["moving"], h
-    assert h["halt_s"] is not None
+    assert h["halt_s"] is not None, "robot 3 still moving %.2f s after its packets stopped" % (
+        s["horizon_s"] - h["cut_t"])
     # the firmware's own 250 ms timeout did it (its clock counts whole milliseconds, so it can
     # fire a fraction of a millisecond early); the requirement is the 300 ms
     assert 0.24 <= h["halt_s"] < 0.3, h
@@ -261,36 +264,77 @@ def _children(pid):
     return out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_pack_hil_interrupted_or_terminated_ends_every_robot(tmp_path, sig):
-    """Ctrl-C (SIGINT to the command only, not its robots) or SIGTERM in the middle of a real-time
-    run: `pack hil` exits 130 and none of its micropython processes is left."""
+def _ignore_sigint():
+    # in the child, before it runs: as a shell without job control starts a background job
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig, when, inherited", [
+    (signal.SIGINT, "running", "default"),
+    (signal.SIGTERM, "running", "default"),
+    (signal.SIGHUP, "running", "default"),
+    (signal.SIGINT, "running", "ignored"),  # `pack hil ... &` from a script: SIGINT came ignored
+    (signal.SIGINT, "starting", "default"),  # while the robots start and take their commands
+    (signal.SIGTERM, "starting", "default"),
+], ids=["SIGINT", "SIGTERM", "SIGHUP", "SIGINT-inherited-ignored", "SIGINT-starting", "SIGTERM-starting"])
+def test_pack_hil_interrupted_or_terminated_ends_every_robot(tmp_path, sig, when, inherited):
+    """Ctrl-C (SIGINT to the command only, not its robots), SIGTERM or SIGHUP while a real-time
+    run is going, or while its robots are starting: `pack hil` exits 130 within seconds and none
+    of its micropython processes is left, whatever signal dispositions it inherited."""
     import subprocess
     import sys
+    import threading
     import time
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     p = subprocess.Popen([sys.executable, "-m", "host.cli", "hil", "--clock", "realtime",
                           "--duration-s", "30", "--json", str(tmp_path / "h.json")],
-                         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_ignore_sigint if inherited == "ignored" else None)
+    err = []
+    on = threading.Event()
+
+    def read_err():
+        for line in p.stderr:
+            err.append(line)
+            if "robots running" in line:
+                on.set()
+
+    reader = threading.Thread(target=read_err, daemon=True)
+    reader.start()
+    kids, seen = [], set()
     try:
-        t_end = time.monotonic() + 20
-        kids = []
-        while time.monotonic() < t_end and len(kids) < N_AGENTS and p.poll() is None:
-            time.sleep(0.05)
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end and p.poll() is None:
             kids = _children(p.pid)
-        assert len(kids) == N_AGENTS, (kids, p.poll())
-        time.sleep(0.5)  # running now
+            seen.update(kids)
+            if (when == "starting" and kids) or (when == "running" and on.is_set()):
+                break
+            time.sleep(0.005)
+        assert p.poll() is None and (kids if when == "starting" else on.is_set()), (kids, err)
+        t_sig = time.monotonic()
         p.send_signal(sig)
-        out, err = p.communicate(timeout=20)
+        t_end = time.monotonic() + 20
+        while p.poll() is None and time.monotonic() < t_end:  # which robots it had started by then
+            seen.update(_children(p.pid))
+            time.sleep(0.005)
+        p.wait(timeout=max(0.1, t_end - time.monotonic()))
+        took = time.monotonic() - t_sig
+        reader.join(5)
     finally:
         if p.poll() is None:
             p.kill()
             p.wait(timeout=10)
-            for k in kids:  # it never got to end them: the robots this test made it start
-                try:
-                    os.kill(k, signal.SIGKILL)
-                except OSError:
-                    pass
-    assert p.returncode == 130, (p.returncode, err)
-    assert b"pack: hil: interrupted" in err
-    assert all(gone(k) for k in kids), [k for k in kids if not gone(k)]
+        left = [k for k in seen if not gone(k)]
+        for k in left:  # it did not end them: the robots this test made it start, by their pids
+            try:
+                os.kill(k, signal.SIGKILL)
+            except OSError:
+                pass
+    print("\n%s while %s (%s): exit %s after %.2f s, %d robot(s) started" % (
+        signal.Signals(sig).name, when, inherited, p.returncode, took, len(seen)))
+    assert p.returncode == 130, (p.returncode, "".join(err))
+    assert err[-1] == "pack: hil: interrupted\n", err
+    assert took < 10.0, took
+    if when == "running":
+        assert len(seen) == N_AGENTS, seen
+    assert seen and not left, left

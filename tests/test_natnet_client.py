@@ -22,7 +22,9 @@ import sys
 import textwrap
 import time
 
+import needs
 import pytest
+import waiting
 
 from host import mocap
 from host import natnet as nn
@@ -61,6 +63,20 @@ def frame_index_from_x(x):
 
 def close(a, b, tol=1e-6):
     return len(a) == len(b) and all(abs(x - y) <= tol for x, y in zip(a, b))
+
+
+def queued(client):
+    """Datagrams waiting at a NatNet client's sockets, none taken (tests/waiting.py)."""
+    return sum(waiting.queued(s) for s in client.sockets)
+
+
+def drain(client, most=200):
+    """Poll until nothing waits at the client's sockets (each poll reads within its budget)."""
+    for _ in range(most):
+        if not queued(client):
+            return
+        client.poll(0.0)
+    raise AssertionError("the client did not read what waits at its sockets")
 
 
 def _loopback_multicast_ok() -> bool:
@@ -198,7 +214,7 @@ def test_newest_frame_wins_and_frame_bookkeeping(serve, client_for, multicast):
     def burst(ks):
         for k in ks:
             fake.send_frame(k)
-        time.sleep(0.05)  # loopback: delivered by then
+        waiting.wait_until(lambda: queued(c) >= len(ks), 5.0, "the burst to reach the client")
 
     burst(range(10))
     f = c.poll(0.5)
@@ -283,8 +299,8 @@ def test_junk_is_counted_not_raised(serve, client_for, version, multicast):
         for target in targets:
             for data, _reason in cases:
                 tx.sendto(data, target)
-            time.sleep(0.01)
-            c.poll(0.05)
+            waiting.wait_until(lambda: queued(c) >= len(cases), 5.0, "the junk to reach the client")
+            drain(c)
         after = c.stats()["malformed"]
         for reason in {r for _, r in cases}:
             n = sum(1 for _, r in cases if r == reason) * len(targets)
@@ -292,8 +308,8 @@ def test_junk_is_counted_not_raised(serve, client_for, version, multicast):
         # a server message on the data socket is counted too
         if multicast:
             tx.sendto(nn.encode_serverinfo(fake.server_info()), (GROUP, fake.data_port))
-            time.sleep(0.01)
-            c.poll(0.05)
+            waiting.wait_until(lambda: queued(c) >= 1, 5.0, "the server info to reach the client")
+            drain(c)
             assert c.stats()["malformed"].get("unexpected") == 1
         for i, data in enumerate(fuzz):
             tx.sendto(data, targets[i % len(targets)])
@@ -355,10 +371,11 @@ def test_unicast_subscriber_times_out_without_keepalives(serve):
     s.bind((LO, 0))
     s.settimeout(0.5)
     try:
+        t0 = time.monotonic()
         s.sendto(nn.encode_keepalive(), fake.command_address)
         assert nn.peek_message_id(s.recv(65536)) == nn.NAT_FRAMEOFDATA
-        time.sleep(0.3)
-        assert fake.clients == []
+        waiting.wait_until(lambda: fake.clients == [], 5.0, "the fake to drop the silent subscriber")
+        assert time.monotonic() - t0 >= 0.15  # not before its 0.15 s without a keepalive were up
         while True:  # drain what was sent before the timeout
             s.settimeout(0.05)
             try:
@@ -417,8 +434,7 @@ def test_unicast_frame_right_behind_the_server_info_is_kept():
     frame = nn.Frame(frame_number=42, rigid_bodies=[nn.RigidBody(1, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))])
     srv, t = _scripted_server([nn.encode_serverinfo(info), nn.encode_frame(frame, (4, 1))])
     c = NatNetClient(LO, command_port=srv.getsockname()[1], local_ip=LO)
-    try:
-        time.sleep(0.05)
+    try:  # the server's socket is bound: the request waits there until its thread reads it
         assert c.connect(timeout_s=2.0).version == (4, 1) and c.unicast
         got = c.poll(0.5)
         assert got is not None and got.frame_number == 42
@@ -522,7 +538,8 @@ def test_natnet_source_follows_new_bodies(serve):
         fake.send_frame(5)  # a new body: "tracked models changed"; the names are re-fetched
         snap = src.poll(0.5)
         assert set(snap.bodies) == {"robot1", "load", "id9"}
-        time.sleep(0.05)
+        # the names asked for again: the fake's answer waits at the client before frame 6 is sent
+        waiting.wait_until(lambda: queued(src.client) >= 1, 5.0, "the model definitions to arrive")
         fake.send_frame(6)
         snap = src.poll(0.5)
         assert set(snap.bodies) == {"robot1", "load", "robot9"}
@@ -554,7 +571,7 @@ def test_fake_motive_main_runs_and_stops(capsys):
 @pytest.mark.parametrize("multicast", MODES)
 @pytest.mark.parametrize("version", VERSIONS, ids=vid)
 def test_pypi_natnet_client_reads_the_same_poses(serve, client_for, version, multicast):
-    natnet = pytest.importorskip("natnet", reason="PyPI package natnet not installed")
+    natnet = needs.module("natnet")
     fake = serve(version, multicast)
     theirs = natnet.NatNetClient(server_ip_address=LO, local_ip_address=LO,
                                  command_port=fake.command_port, data_port=fake.data_port,
@@ -670,8 +687,8 @@ def _check_named_poses(snap, up_axis):
     reason="libmotioncapture 1.1 segfaults on NatNet 4.2 model definitions (it does not read the "
            "rigid body orientation 4.2 added); it reads them in the 4.1 layout"))], ids=vid)
 def test_libmotioncapture_reads_the_same_poses(serve, version):
-    pytest.importorskip("motioncapture", reason="PyPI package motioncapture not installed")
-    pytest.importorskip("numpy", reason="motioncapture needs numpy")
+    needs.module("motioncapture")
+    needs.module("numpy", "the install brings it")
     fake = serve(version, True)
     snaps = _run_child(_MOTIONCAPTURE_CHILD, [fake.command_port, 4])
     assert len(snaps) == 4
@@ -683,7 +700,7 @@ def test_libmotioncapture_reads_the_same_poses(serve, version):
 
 @pytest.mark.skipif(not MULTICAST_OK, reason="libmotioncapture needs multicast on loopback")
 def test_motioncapture_source_adapter(serve):
-    pytest.importorskip("motioncapture", reason="PyPI package motioncapture not installed")
+    needs.module("motioncapture")
     import pathlib
     fake = serve((4, 1), True)
     root = pathlib.Path(__file__).resolve().parents[1]

@@ -19,6 +19,7 @@ from host import natnet as nn
 from host.natnet_client import NatNetClient
 from natnet_testdata import natnet_testdata
 from sim_harness.fake_motive import FakeMotive
+import waiting
 
 LO = "127.0.0.1"
 V3 = (3, 0)
@@ -248,7 +249,7 @@ def test_defect7_one_poll_reads_for_max_drain_s_not_until_the_socket_is_empty(mo
     for data in costly:
         m.send(data)
     m.send(frames[30])
-    time.sleep(0.05)  # loopback: all 31 are waiting by then
+    waiting.wait_queued(c.sockets[0], 31)  # all 31 wait in the client's socket, none taken
     before = c.stats()["frames"]
     t = time.perf_counter()
     c.poll(0.0)

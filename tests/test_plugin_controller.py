@@ -27,9 +27,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 NAME = "throwaway_pd"  # registry name, module shared_algo/throwaway_pd.py, parameters throwaway_pd_*
 TARGET = "shared_algo.throwaway_pd:ThrowawayPD"
 MODULE = pathlib.Path("shared_algo", "throwaway_pd.py")
-MICROPYTHON = pathlib.Path(sys.executable).parent / "micropython"
-needs_mp = pytest.mark.skipif(not MICROPYTHON.exists() and shutil.which("micropython") is None,
-                              reason="micropython not installed")
+needs_mp = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 
 SOURCE = '''# `throwaway_pd`: proportional-derivative balancing, the toggle's other terms. Registered only
 # in scratch copies of the repository, by tests/test_plugin_controller.py.

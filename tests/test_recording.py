@@ -5,9 +5,10 @@ import json
 import math
 import pathlib
 
+import needs
 import pytest
 
-pytest.importorskip("mcap")
+needs.module("mcap", "the install brings it")
 from mcap.reader import make_reader  # noqa: E402
 
 from host import relay as rl  # noqa: E402
@@ -224,7 +225,7 @@ def test_bench_relay_keeps_up_at_360_hz():
 
 def test_every_message_fits_its_schema(tmp_path):
     """What Foxglove gets: each message valid against its channel's JSON Schema, CRCs intact."""
-    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema = needs.module("jsonschema")
     path = tmp_path / "s.mcap"
     session(tmp_path, path, mode="offboard")
     with open(path, "rb") as f:

@@ -138,11 +138,52 @@ def test_tracking_loss_and_tilt_stop(tmp_path):
     r.on_snapshot(snapshot(ax, ay, hd, nodes, lost=("c1",)))
     assert all(k == wire.COMMAND for p in range(6000, 6006) for k, _ in decoded(cap, p))
     assert r.pack_stop == "the load lost tracking"
-    r2 = rl.Relay(cfg, KEY, sock=Capture())
-    tipped = [tuple(n) for n in nodes]
-    tipped[0] = (tipped[0][0], tipped[0][1], tipped[0][2] + 0.2)
-    r2.on_snapshot(snapshot(ax, ay, hd, tipped))
-    assert r2.pack_stop and "past the 15.0 deg limit" in r2.pack_stop
+
+
+def tilted(nodes, deg, axis_deg):
+    """The load (an equilateral triangle: its three nodes) made level at its centroid, node 0
+    where its floor projection points from there, then turned rigidly by `deg` about a horizontal
+    axis through the centroid at `axis_deg` from +x: a load tilted by exactly `deg` (the angle
+    between its normal and the vertical), its edges its own."""
+    cx, cy, cz = (sum(n[k] for n in nodes) / 3.0 for k in range(3))
+    edge = math.dist(nodes[0], nodes[1])
+    ux, uy = math.cos(math.radians(axis_deg)), math.sin(math.radians(axis_deg))
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    (x0, y0, _), (x1, y1, _), (x2, y2, _) = nodes
+    turn = 1.0 if (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0) > 0 else -1.0  # CCW or not
+    out = []
+    for j in range(3):
+        a = math.atan2(y0 - cy, x0 - cx) + turn * j * 2.0 * math.pi / 3.0
+        px, py = edge / math.sqrt(3.0) * math.cos(a), edge / math.sqrt(3.0) * math.sin(a)
+        dot = ux * px + uy * py  # Rodrigues about (ux, uy, 0) of (px, py, 0)
+        out.append((cx + px * c + ux * dot * (1 - c), cy + py * c + uy * dot * (1 - c),
+                    cz + (ux * py - uy * px) * s))
+    return out
+
+
+@pytest.mark.parametrize("axis_deg", [0.0, 75.0, 200.0])
+def test_tilt_stop_is_at_the_configured_limit(tmp_path, axis_deg):
+    # tilt_stop_deg = 15 (CONFIG): 14.9 degrees the pack goes on (each robot its measurement),
+    # 15.1 degrees it is stopped, whichever way the load tips
+    cfg = make_cfg(tmp_path)
+    assert cfg.tilt_stop_deg == 15.0
+    ax, ay, hd, nodes = start()
+    for deg, stops in ((14.9, False), (15.1, True)):
+        tipped = tilted(nodes, deg, axis_deg)
+        for j in range(3):  # rigid: the edges are the load's
+            assert math.dist(tipped[j], tipped[(j + 1) % 3]) == pytest.approx(
+                math.dist(nodes[j], nodes[(j + 1) % 3]), abs=1e-6)
+        cap = Capture()
+        r = rl.Relay(cfg, KEY, sock=cap)
+        r.on_snapshot(snapshot(ax, ay, hd, tipped))
+        kinds = [k for p in range(6000, 6006) for k, _ in decoded(cap, p)]
+        if stops:
+            assert r.pack_stop == "load tilt 15.1 deg is past the 15.0 deg limit", (deg, r.pack_stop)
+            assert kinds == [wire.COMMAND] * 6 and all(
+                x[1] == wire.STOP for p in range(6000, 6006) for _, x in decoded(cap, p))
+        else:
+            assert r.pack_stop is None, (deg, r.pack_stop)
+            assert kinds == [wire.MEASUREMENT] * 6
 
 
 def test_frames_stop_every_robot_stops(tmp_path):

@@ -254,9 +254,10 @@ def test_stall_is_a_warning(tmp_path):
         assert rig.wait(lambda: len(rig.status_lines()) >= 1, 5)
         t0 = time.monotonic()
         os.kill(rig.proc.pid, signal.SIGSTOP)
-        try:
-            end = time.monotonic() + 0.3
-            rig.wait(lambda: time.monotonic() >= end, 1)  # frames keep coming meanwhile
+        try:  # at least 0.3 s, and until Motive has sent 30 more frames meanwhile (on a loaded
+            # machine its thread, in this process, may be slow to: they must come all the same)
+            end, sent = time.monotonic() + 0.3, rig.fake.counters["frames_sent"] + 30
+            assert rig.wait(lambda: time.monotonic() >= end and rig.fake.counters["frames_sent"] >= sent, 10)
         finally:
             os.kill(rig.proc.pid, signal.SIGCONT)
         assert rig.wait(lambda: any("relay stalled" in ln for ln in rig.status_lines(since=t0)), 5), \

@@ -5,9 +5,10 @@ import json
 import shutil
 import time
 
+import needs
 import pytest
 
-pytest.importorskip("mcap")
+needs.module("mcap", "the install brings it")
 
 from host import mocap, packconfig, relay as rl, replay as rp  # noqa: E402
 from host.recording import Recorder  # noqa: E402
@@ -235,20 +236,23 @@ def test_the_replay_command(tmp_path, capsys):
         rp.do_replay(p.parse_args([str(tmp_path / "nope.mcap"), "--config", conf]))
     with pytest.raises(PackError, match="speed"):
         rp.do_replay(p.parse_args([str(path), "--config", conf, "--speed", "-1"]))
-    # --send: the packets really go out, to the config's addresses (127.0.0.1:6000..6005 here)
+    # --send: the packets really go out, to the config's addresses (127.0.0.1, a port of this
+    # test's for each robot: the recording's config has 6000..6005, which may be taken here)
     import socket
     sinks = []
     try:
+        text = (tmp_path / "pack.toml").read_text()
         for i in range(6):
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 6000 + i))
-            s.setblocking(False)
             sinks.append(s)
-    except OSError:
-        pytest.skip("ports 6000-6005 are taken")
-    try:
-        assert rp.do_replay(p.parse_args([str(path), "--config", conf, "--speed", "0", "--quiet", "--send",
-                                          "--bind", "127.0.0.1"])) == 0
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+            assert text.count("port = %d\n" % (6000 + i)) == 1
+            text = text.replace("port = %d\n" % (6000 + i), "port = %d\n" % s.getsockname()[1])
+        sent_conf = tmp_path / "send.toml"
+        sent_conf.write_text(text)
+        assert rp.do_replay(p.parse_args([str(path), "--config", str(sent_conf), "--speed", "0", "--quiet",
+                                          "--send", "--bind", "127.0.0.1"])) == 0
         got = 0
         for s in sinks:
             for _ in range(10000):

@@ -8,7 +8,16 @@ from shared_algo.sensing import Measurement, sense
 def test_balance_rebalances_below_2_degrees():
     r = runner.run(scenario.load("balance"))
     m = r.metrics
-    assert m.first_below_s is not None and m.first_below_s < 15.0
+    # the paper's bar is 15 s over 1,000 trials; this one start takes 0.68 s, and the toggle's
+    # first belief (towards the projection lifts, Sec. IV.B) is right for every agent: from the
+    # first tick each node moves towards the desired height, no toggle ever flips
+    assert m.first_below_s is not None and m.first_below_s < 1.0, m.first_below_s
+    z = r.scenario.controller_params()["node_z"]
+    for k in range(1, 6):
+        for j in range(3):
+            before, after = r.trace.nodes[k - 1][3 * j + 2], r.trace.nodes[k][3 * j + 2]
+            assert abs(after - z) < abs(before - z), (k, j, before, after)
+    assert [c.flips for c in r.controllers] == [0] * 6
     assert m.final_tilt_deg < 2.0
     assert m.max_residual_m < 1e-9 and m.node_jumps == 0 and m.compression_violations == 0
     assert m.node_height_error_m <= r.scenario.controller_params()["z_tol"] + 1e-3

@@ -26,7 +26,6 @@ Importable: `main(argv)` returns an exit status, for `pack bench`.
 import argparse
 import os
 import pathlib
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -153,11 +152,12 @@ bench("omni.drive", drive, (0.06, -0.03))
 
 
 def find_micropython():
-    """The micropython command next to this Python (a venv) or on PATH; None if missing."""
-    here = pathlib.Path(sys.executable).parent / "micropython"
-    if here.exists():
-        return str(here)
-    return shutil.which("micropython")
+    """The micropython command next to this Python (a venv) or on PATH; None if missing
+    (host.fleet.unixboard.find_micropython, the one every tool and test uses)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from host.fleet.unixboard import find_micropython as find
+    return find()
 
 
 def compile_modules(dest):

@@ -32,7 +32,6 @@ import argparse
 import os
 import pathlib
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -51,11 +50,10 @@ _PER_CONTROLLER = re.compile(r"^ONCE_PER_CONTROLLER = True\b", re.M)
 
 
 def micropython():
-    """The micropython command next to this Python (a venv) or on PATH; None if missing."""
-    here = pathlib.Path(sys.executable).parent / "micropython"
-    if here.exists():
-        return str(here)
-    return shutil.which("micropython")
+    """The micropython command next to this Python (a venv) or on PATH; None if missing
+    (host.fleet.unixboard.find_micropython, the one every tool and test uses)."""
+    from host.fleet.unixboard import find_micropython
+    return find_micropython()
 
 
 def modules():

@@ -166,15 +166,15 @@ def main(argv=None):
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
             signal.signal(sig, end)
-    with UnixBoard(args.folder, heap=args.heap) as b:
-        print("board %s at %s, micropython pid %d (Ctrl-C or kill %d ends both); e.g. pack deploy "
-              "--port %s --robot-id N --resume [--mpy]" % (args.folder, b.url, b.proc.pid, os.getpid(), b.url),
-              flush=True)
-        try:
+    try:  # a signal at any moment once the board runs (right after its line, too) ends both
+        with UnixBoard(args.folder, heap=args.heap) as b:
+            print("board %s at %s, micropython pid %d (Ctrl-C or kill %d ends both); e.g. pack deploy "
+                  "--port %s --robot-id N --resume [--mpy]" % (args.folder, b.url, b.proc.pid, os.getpid(), b.url),
+                  flush=True)
             while b.alive():
                 time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
+    except KeyboardInterrupt:
+        pass
     return 0
 
 

@@ -41,13 +41,16 @@ def test_every_controller_gives_finite_velocities_within_v_max():
 
 
 def test_every_controller_balances_and_carries():
-    # below or above the desired height it moves; level with the goal far it heads for the goal
+    # below the desired height it moves towards its node's floor projection (which lifts the
+    # node, Sec. IV.B), above it away; level with the goal far it heads for the goal
     for name, preset, agent, p in each():
         meas = scene(preset, agent)
         for dz in (-0.03, 0.03):
             k = make_controller(name, agent, p)
-            v = k.step(meas(p["node_z"] + dz))
+            m = meas(p["node_z"] + dz)
+            v = k.step(m)
             assert speed(v) > NEAR_ZERO, (name, preset, agent, dz, v)
+            assert (v[0] * m.node_dx + v[1] * m.node_dy) * dz < 0.0, (name, preset, agent, dz, v)
         k = make_controller(name, agent, p)
         v = k.step(meas(p["node_z"], FAR_GOAL))
         assert v[0] * FAR_GOAL[0] + v[1] * FAR_GOAL[1] > 0.0, (name, preset, agent, v)

@@ -62,6 +62,35 @@ def test_inverse_matches_the_wheel_equation():
         assert close(w[k], (-math.sin(a) * vx + math.cos(a) * vy + 0.1 * wz) / 0.03)
 
 
+def test_exact_cases_worked_by_hand():
+    # r = 0.03 m, R = 0.1 m, wheel 0 on the body's +x axis, wheels 1 and 2 at 120 and 240 deg:
+    # w_k = (-sin(a_k) vx + cos(a_k) vy + R wz) / r with sin = 0, s3, -s3 and cos = 1, -1/2, -1/2
+    s3 = 0.8660254037844386  # sin(120 deg) = sqrt(3) / 2
+    o = Omni(0.03, 0.1, 100.0)
+    w = [0.0, 0.0, 0.0]
+    for (vx, vy, wz), want in (
+            ((0.06, 0.0, 0.0), (0.0, -2.0 * s3, 2.0 * s3)),   # forward: wheel 0 rolls sideways, still
+            ((0.0, 0.03, 0.0), (1.0, -0.5, -0.5)),            # left: wheel 0 drives it, 1 and 2 half back
+            ((0.0, 0.0, 1.5), (5.0, 5.0, 5.0)),               # turning on the spot: R wz / r each
+            ((0.06, 0.0, 1.5), (5.0, 5.0 - 2.0 * s3, 5.0 + 2.0 * s3))):  # both: the sums
+        o.inverse(vx, vy, wz, w)
+        for k in range(3):
+            assert close(w[k], want[k], 1e-12), ((vx, vy, wz), w, want)
+    # world frame: facing +y (heading 90 deg), world +x is the robot's right (body -y);
+    # facing -x (180 deg), world +x is its back
+    for heading, (vx, vy), want in ((math.pi / 2, (0.03, 0.0), (-1.0, 0.5, 0.5)),
+                                    (math.pi, (0.06, 0.0), (0.0, 2.0 * s3, -2.0 * s3)),
+                                    (math.pi / 2, (0.0, 0.06), (0.0, -2.0 * s3, 2.0 * s3))):
+        assert o.drive(vx, vy, 0.0, heading, w) == 1.0
+        for k in range(3):
+            assert close(w[k], want[k], 1e-12), (heading, w, want)
+    # over the wheel limit (10 rad/s here): the fastest wheel at the limit, the others scaled
+    o = Omni(0.03, 0.1, 10.0)
+    assert close(o.drive(0.6, 0.0, 0.0, 0.0, w), 10.0 / (20.0 * s3))
+    for k, want in enumerate((0.0, -10.0, 10.0)):
+        assert close(w[k], want, 1e-12), w
+
+
 def test_pure_rotation_turns_all_wheels_equally():
     for o in GEOMETRIES:
         w = o.inverse(0.0, 0.0, 1.5, [0.0, 0.0, 0.0])
