@@ -8,13 +8,11 @@ import pathlib
 import sys
 
 from host import fleet
-from host.route import ROUTES
-from sim_harness import courses, figures
-from sim_harness.compare_cli import add_compare, do_compare
-
-
-class PackError(Exception):
-    """A user-facing failure of a command; its message is one line."""
+from sim_harness.route import ROUTES
+from host.args import (DURATION_S, RATE_HZ, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag,  # noqa: F401
+                       controller, integer, number, out_dir, out_file, param, write_error, write_json)
+from host.standin import sim_source  # noqa: F401  (registers the `sim` mocap source)
+from host.studies_cli import add_compare, add_courses, add_figures, do_compare, do_courses, do_figures
 
 
 class Parser(argparse.ArgumentParser):
@@ -33,115 +31,6 @@ class Help(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-# ---- flag types: a bad value is a one-line usage error naming the flag --------------------
-def number(lo, hi):
-    """A float in [lo, hi] (NaN never is)."""
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            v = None
-        if v is None or not lo <= v <= hi:
-            raise argparse.ArgumentTypeError("expected a number in [%g, %g], got %r" % (lo, hi, text))
-        return v
-    return parse
-
-
-def integer(lo):
-    """An integer >= lo."""
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            v = None
-        if v is None or v < lo:
-            raise argparse.ArgumentTypeError("expected an integer >= %d, got %r" % (lo, text))
-        return v
-    return parse
-
-
-# the limits of a scenario file (sim_harness/scenario.py)
-TILT_DEG = number(0.0, 45.0)
-DURATION_S = number(1e-3, 3600.0)
-RATE_HZ = number(1.0, 1000.0)
-TRIALS = integer(1)
-WORKERS = integer(0)
-SEED = integer(0)  # random.Random(-n) draws what random.Random(n) does; numpy refuses -n
-
-
-def param(text):
-    """NAME=VALUE: a controller parameter (shared_algo.params.check_param's rules)."""
-    from shared_algo.controller import parameter_defaults
-    from shared_algo.params import CONTROLLER_DEFAULTS, check_param
-    name, eq, value = text.partition("=")
-    name = name.strip()
-    if not eq or not name:
-        raise argparse.ArgumentTypeError("expected NAME=VALUE, got %r" % text)
-    if name not in CONTROLLER_DEFAULTS and name not in parameter_defaults():
-        raise argparse.ArgumentTypeError("unknown controller parameter %r (known: %s)" % (
-            name, " ".join(sorted(set(CONTROLLER_DEFAULTS) | set(parameter_defaults())))))
-    try:
-        return name, check_param(name, value)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
-def add_param_flag(p):
-    p.add_argument("--param", type=param, action="append", default=[], metavar="NAME=VALUE",
-                   help="a controller parameter over its default, repeatable (e.g. trim_tau=0.08; "
-                   "as a scenario's [controller] table)")
-
-
-def controller(name):
-    """A controller the simulator can run."""
-    from sim_harness.runner import controller_names
-    if name not in controller_names():
-        raise argparse.ArgumentTypeError("unknown controller %r (known: %s)"
-                                         % (name, ", ".join(controller_names())))
-    return name
-
-
-# ---- output files: checked before a long run, so a bad path costs no time -----------------
-def out_dir(path):
-    """Create the folder `path` (and its parents)."""
-    path = pathlib.Path(path)
-    if path.exists() and not path.is_dir():
-        raise PackError("%s: not a folder" % path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise PackError("%s: cannot create the folder (%s)" % (path, e.strerror)) from None
-    return path
-
-
-def out_file(path):
-    """Check that the file `path` can be written: create its folder, open it, leave no new file."""
-    path = pathlib.Path(path)
-    out_dir(path.parent)
-    existed = path.exists()
-    try:
-        with open(path, "a"):
-            pass
-    except OSError as e:
-        raise PackError("%s: cannot write (%s)" % (path, e.strerror)) from None
-    if not existed:
-        path.unlink()
-    return path
-
-
-def write_error(e, path):
-    """A PackError for an OSError writing `path`."""
-    return PackError("%s: cannot write (%s)" % (e.filename or path, e.strerror or e))
-
-
-def _write_json(path, obj):
-    path = out_file(path)
-    try:
-        path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
-    except OSError as e:
-        raise write_error(e, path) from None
-
-
 def _scenario(name):
     from sim_harness.scenario import ScenarioError, load
     try:
@@ -152,7 +41,8 @@ def _scenario(name):
 
 # ---- sim ---------------------------------------------------------------------------------
 def do_sim(args):
-    from sim_harness import plots, record, runner
+    from sim_harness.figures import plots
+    from sim_harness import record, runner
     from sim_harness.placement import PlacementError
     sc = _scenario(args.scenario)
     given = pathlib.Path(args.scenario)
@@ -183,7 +73,7 @@ def do_sim(args):
     except OSError as e:
         raise write_error(e, out) from None
     for f in files[2:]:
-        _write_json(f, summary)
+        write_json(f, summary)
     print(record.summary_text(run))
     j = summary["jacobian_condition"]
     print("  cond(J1) start %.1f, end %.1f, max %.1f; cond(J2) max %.2f (Eq. 1-2)"
@@ -220,7 +110,8 @@ def add_scenarios(p):
 
 # ---- montecarlo --------------------------------------------------------------------------
 def do_montecarlo(args):
-    from sim_harness import montecarlo, plots
+    from sim_harness.studies import montecarlo
+    from sim_harness.figures import plots
     from shared_algo.params import PRESETS
     from sim_harness.placement import PlacementError
     if args.preset not in PRESETS:
@@ -243,9 +134,9 @@ def do_montecarlo(args):
         raise write_error(e, hist) from None
     rep["histogram"] = str(hist)
     rep["params"] = dict(args.param)
-    _write_json(args.json, rep)
+    write_json(args.json, rep)
     if args.trials_json:
-        _write_json(args.trials_json, results)
+        write_json(args.trials_json, results)
     s = rep["settle_s"]
     print("%d trials, %s, %s, %.0f deg tilt, %.0f s horizon: success %.1f%%, below 2 deg %.1f%%"
           % (rep["trials"], rep["controller"], rep["preset"], rep["tilt_deg"], rep["horizon_s"],
@@ -277,8 +168,11 @@ def add_montecarlo(p):
 
 # ---- bench -------------------------------------------------------------------------------
 def do_bench(args):
-    from sim_harness import bench
-    bench.main(trials=args.trials, workers=args.workers or None, micropython=not args.no_micropython)
+    from host.fleet import bench_micropython
+    from sim_harness.studies import bench
+    bench.main(trials=args.trials, workers=args.workers or None)
+    if not args.no_micropython:
+        bench_micropython.main([])
     return 0
 
 
@@ -290,7 +184,8 @@ def add_bench(p):
 
 # ---- hil ---------------------------------------------------------------------------------
 def do_hil(args):
-    from sim_harness import hil, runner
+    from host.standin import hil
+    from sim_harness import runner
 
     def robot_values(items, flag, lo, hi):
         """["2=0.5", ...] -> {2: 0.5}; a bad item is a PackError naming the flag."""
@@ -355,7 +250,7 @@ def do_hil(args):
     if args.compare:
         ref = runner.run(sc, horizon_s=args.duration_s)
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
-    _write_json(args.json, summary)
+    write_json(args.json, summary)
     world = "; world: fake Motive, NatNet 4.1 -> the relay" if summary.get("world") == "motive" else ""
     print("%s host-in-the-loop (%s, %s, 6 robots on %s%s): %s" % (
         sc.name, summary["mode"], summary["clock"],
@@ -429,7 +324,7 @@ def add_hil(p):
 # ---- relay -------------------------------------------------------------------------------
 def do_relay(args):
     import socket
-    from host import mocap, packconfig, relay
+    from host.relay import mocap, packconfig, relay
     try:
         cfg = packconfig.load(args.config)
         if args.offboard:
@@ -443,7 +338,7 @@ def do_relay(args):
     sock.setblocking(False)
     rec = None
     if args.record:
-        from host.recording import Recorder, RecordingError
+        from host.relay.recording import Recorder, RecordingError
         try:
             rec = Recorder(args.record, config=cfg)
         except RecordingError as e:
@@ -495,7 +390,7 @@ def do_relay(args):
         if advert is not None:
             advert.close()
         if rec is not None:
-            from host.recording import RecordingError
+            from host.relay.recording import RecordingError
             try:
                 rec.close()
                 print("relay: recorded to %s" % args.record)
@@ -520,19 +415,20 @@ def add_relay(p):
 
 # ---- replay ------------------------------------------------------------------------------
 def do_replay(args):
-    from host import replay
+    from host.relay import replay
     return replay.do_replay(args)
 
 
 def add_replay(p):
-    from host import replay
+    from host.relay import replay
     replay.add_replay(p)
 
 
 # ---- fake-motive --------------------------------------------------------------------------
 def do_fake_motive(args):
     from host import natnet
-    from sim_harness import fake_motive, motive_world, runner
+    from host.standin import fake_motive, motive_world
+    from sim_harness import runner
     sc = _scenario(args.scenario)
     try:
         version = natnet.natnet_version(args.natnet)
@@ -559,7 +455,7 @@ def do_fake_motive(args):
 
 
 def add_fake_motive(p):
-    from sim_harness.fake_motive import add_server_arguments
+    from host.standin.fake_motive import add_server_arguments
     p.add_argument("--scenario", default="obstacle-course", help="the simulated world to serve")
     add_server_arguments(p)
 
@@ -583,9 +479,9 @@ COMMANDS = {
     "clear-estop": fleet.COMMANDS["clear-estop"],
     "monitor": fleet.COMMANDS["monitor"],
     "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
-    "courses": (courses.do_courses, courses.add_courses,
+    "courses": (do_courses, add_courses,
                 "the generated obstacle-course benchmark: success per controller and course family"),
-    "figures": (figures.do_figures, figures.add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
+    "figures": (do_figures, add_figures, "regenerate the paper's figures and their numbers (docs/RESULTS.md)"),
     "bench": (do_bench, add_bench, "speed of the simulator and of the controller on MicroPython"),
 }
 
@@ -626,5 +522,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    import host.cli  # not this __main__ copy: other modules raise host.cli.PackError
+    import host.cli  # not this __main__ copy: its COMMANDS table is the one the modules know
     sys.exit(host.cli.main())

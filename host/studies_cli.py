@@ -1,10 +1,17 @@
-"""`pack compare`: the handler pair host/cli.py wires into its COMMANDS table:
-
-    "compare": (do_compare, add_compare, "identical seeded trials for several controllers: one table"),
-"""
+"""The study commands, `pack compare`, `pack courses` and `pack figures`: their flags, their checks
+of what the user gave, and what they print. The studies themselves are sim_harness's
+(studies.compare, studies.courses, figures.paper); host/cli.py wires these handler pairs into
+its COMMANDS table."""
 
 import json
 import pathlib
+
+from host.args import (DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag, out_dir,
+                       out_file, write_error, write_json)
+from sim_harness import runner
+from sim_harness.figures import paper
+from sim_harness.route import ROUTES
+from sim_harness.studies import courses
 
 
 def _list(text, kind, what):
@@ -23,9 +30,8 @@ def _list(text, kind, what):
 
 
 def do_compare(args):
-    from host.cli import PackError, out_file, write_error
     from shared_algo.params import PRESETS
-    from sim_harness import compare, runner
+    from sim_harness.studies import compare
     from sim_harness.placement import PLACEMENTS
     try:
         controllers = _list(args.controllers, str, "--controllers")
@@ -79,7 +85,6 @@ def do_compare(args):
 
 
 def add_compare(p):
-    from host.cli import DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS, add_param_flag
     p.add_argument("--controllers", default="toggle,trim,oracle",
                    help="comma-separated controller names (default: toggle,trim,oracle)")
     p.add_argument("--trials", type=TRIALS, default=1000, help="trials per cell (default 1000)")
@@ -99,3 +104,83 @@ def add_compare(p):
     p.add_argument("--json", default="out/compare.json")
     p.add_argument("--trials-json", help="also write every trial's summary here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+# ---- pack courses ---------------------------------------------------------------------------
+def add_courses(p):
+    p.add_argument("--controllers", default="toggle",
+                   help="comma-separated controller names (default: toggle; known: %s)"
+                   % ", ".join(courses.controller_names()))
+    p.add_argument("--courses", type=TRIALS, default=20, help="number of courses (default: 20)")
+    p.add_argument("--seed", type=SEED, default=1)
+    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default: one per core)")
+    p.add_argument("--json", default="out/courses.json", help="the report (default: out/courses.json)")
+    p.add_argument("--export", metavar="DIR", help="also write every course as a scenario TOML here "
+                   "(for pack sim --scenario DIR/course-NN-family.toml)")
+    p.add_argument("--limit-s", type=float, help="cap every course's time limit [s] (a quick look; "
+                   "runs that need longer fail on time)")
+    p.add_argument("--route", default="planned", choices=ROUTES,
+                   help="planned (default): the robots head along a route round the obstacles too wide to "
+                   "pass under the load; straight: at the goal itself (the paper's fields alone)")
+    add_param_flag(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def do_courses(args):
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not names:
+        raise PackError("--controllers: empty list")
+    known = courses.controller_names()
+    bad = [c for c in names if c not in known]
+    if bad and bad[0] in runner.controller_names():  # a host-only oracle
+        from sim_harness.oracle import LEVELS_ONLY
+        raise PackError("--controllers: %r %s: not for courses (courses run: %s)"
+                        % (bad[0], LEVELS_ONLY, ", ".join(known)))
+    if bad:
+        raise PackError("--controllers: unknown controller %r (known: %s)" % (bad[0], ", ".join(known)))
+    if args.limit_s is not None and not args.limit_s > 0:
+        raise PackError("--limit-s must be positive")
+    out_file(args.json)  # the output paths before the run: a bad one costs no time
+    d = out_dir(args.export) if args.export else None
+    params = dict(args.param)
+    rep = courses.run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
+                        progress=not args.quiet, limit_s=args.limit_s, route=args.route, params=params)
+    write_json(args.json, rep)
+    print(courses.table(rep))
+    wrote = [args.json]
+    if d is not None:
+        try:
+            for c in courses.generate(args.courses, args.seed, gains=params):
+                c.scenario.route = args.route
+                (d / (c.name + ".toml")).write_text(courses.to_toml(c))
+        except OSError as e:
+            raise write_error(e, d) from None
+        wrote.append(str(d))
+    print("wrote %s" % ", ".join(wrote))
+    return 0
+
+
+# ---- pack figures ---------------------------------------------------------------------------
+def add_figures(p):
+    p.add_argument("--out", default="out/figures", help="folder for the PNGs and figures.json")
+    p.add_argument("--trials", type=int, default=200, help="Monte-Carlo trials per controller (Fig. 9)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the Fig. 9 studies")
+    p.add_argument("--workers", type=int, default=0, help="processes for Fig. 9 (default: one per core)")
+    p.add_argument("--only", action="append", choices=paper.FIGURES, help="just this figure (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def do_figures(args):
+    if args.trials < 1 or args.workers < 0:
+        raise PackError("--trials must be at least 1 and --workers at least 0")
+    log = None if args.quiet else print
+    try:
+        n = paper.generate(args.out, trials=args.trials, seed=args.seed, workers=args.workers or None,
+                     only=args.only, progress=not args.quiet, log=log)
+    except OSError as e:
+        raise PackError("%s: cannot write (%s)" % (e.filename or args.out, e.strerror or e)) from None
+    if log:
+        for line in paper.headline(n):
+            print(line)
+        print("wrote %s" % (pathlib.Path(args.out) / "figures.json"))
+    return 0

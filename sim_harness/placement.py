@@ -7,7 +7,7 @@ import random
 
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
-from sim_harness.kinematics import Pack, all_branches
+from sim_harness.worlds.kinematics import Pack, all_branches
 
 MIN_REACH_FRACTION = 0.25  # a start keeps every rod's horizontal reach above this * rod length
 CLEARANCE_MARGIN = 0.02    # agents start at least this far apart, footprint to footprint [m]

@@ -54,7 +54,7 @@ def summary_text(run):
 def jacobian_conditions(run, every=25):
     """Condition numbers of the classical Jacobians J1, J2 (Eq. 1-2) along a recorded run,
     sampled every `every` ticks: {"J1": {"start", "end", "max"}, "J2": {...}}."""
-    from sim_harness import cspace
+    from sim_harness.worlds import cspace
     g = run.scenario.geometry
     tr = run.trace
     picks = list(range(0, len(tr.t), every))

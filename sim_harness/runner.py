@@ -35,7 +35,7 @@ class Trace:
 
 class Run:
     """One simulated run of a scenario: `start`, `metrics` (sim_harness.metrics.Metrics), `trace`
-    (a Trace, or None when not recorded), the controllers used and the route (host.route.Route,
+    (a Trace, or None when not recorded), the controllers used and the route (sim_harness.route.Route,
     or None when the robots were told the goal itself)."""
 
     def __init__(self, scenario, start, metrics, trace, controllers, route=None):
@@ -67,11 +67,11 @@ def world_state(sc, pack, headings, state=None):
 
 
 def plan_route(sc, pack):
-    """The scenario's route for the load centre from where the pack starts (host.route.Route),
+    """The scenario's route for the load centre from where the pack starts (sim_harness.route.Route),
     or None when it tells the robots the goal itself (route "straight", or no goal)."""
     if sc.route != "planned" or sc.goal is None:
         return None
-    from host.route import Route
+    from sim_harness.route import Route
     c = pack.centre()
     return Route((c[0], c[1]), sc.goal, sc.discs, sc.polygons, sc.geometry)
 

@@ -39,7 +39,7 @@ class Scenario:
     goal: tuple | None = None         # goal of the load centre [m]; None: stay where it starts
     goal_tol_m: float = 0.05
     route: str = "straight"           # "planned": the robots head along a route round obstacles
-                                      # too wide to pass under the load (host.route)
+                                      # too wide to pass under the load (sim_harness.route)
     # world
     discs: list = dataclasses.field(default_factory=list)   # [(x, y, r)] [m]
     polygons: list = dataclasses.field(default_factory=list)  # [[(x, y), ...]] [m]
@@ -251,7 +251,7 @@ def _validate(sc, source):
     if sc.controller in HOST_CONTROLLERS and sc.goal is not None:
         raise ScenarioError("%s: controller.name: %r %s, and this scenario has a [goal]"
                             % (source, sc.controller, LEVELS_ONLY))
-    from host.route import ROUTES
+    from sim_harness.route import ROUTES
     if sc.route not in ROUTES:
         raise ScenarioError("%s: goal.route: unknown route %r (known: %s)" % (source, sc.route, ", ".join(ROUTES)))
     if not sc.name:

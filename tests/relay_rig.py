@@ -20,8 +20,9 @@ import threading
 import time
 
 from shared_algo import wire
-from sim_harness import motive_world, scenario
-from sim_harness.fake_motive import FakeMotive
+from host.standin import motive_world
+from sim_harness import scenario
+from host.standin.fake_motive import FakeMotive
 from sim_harness.placement import start_configuration
 
 import waiting

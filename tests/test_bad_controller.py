@@ -2,7 +2,6 @@
 naming it, the firmware stops its motors or goes to the fault state and stays reachable, and
 `pack hil` says why in its first line. The robot side runs a scratch board folder (or a scratch
 copy of the repository) whose registry has `mine`; the repository's own registry is untouched."""
-import importlib.util
 import json
 import math
 import pathlib
@@ -17,12 +16,12 @@ from registry_names import register as register_in
 from shared_algo import controller as registry
 from shared_algo import wire
 from shared_algo.controller import CONTROLLER_IDS, ToggleController
-from sim_harness import compare, hil, record, runner, scenario
+from sim_harness.studies import compare
+from host.standin import hil
+from sim_harness import record, runner, scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("firmware_soak_bad", ROOT / "firmware" / "soak.py")
-soak = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+from host.fleet import soak  # noqa: E402
 needs_mp = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
 
 GEOM = {"wheel_radius_m": 0.03, "base_radius_m": 0.1, "max_wheel_speed_rad_s": 10.0,
@@ -293,12 +292,12 @@ def test_pack_deploy_names_the_file_and_line_of_a_controller_that_does_not_compi
     pack_toml.write_text('[pack]\nwifi_ssid = "lab"\nmotor_pins = [[25, 26], [27, 14], [32, 33]]\n'
                          '[[robot]]\nid = 0\ncontroller = "mine"\n')
     env = dict(__import__("os").environ, PACK_HOME=str(tmp_path / "home"), PACK_WIFI_PASSWORD="w1fi-secret-x")
-    r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack", str(pack_toml)],
+    r = subprocess.run([sys.executable, "-m", "host.cli", "provision", "--pack", str(pack_toml)],
                        cwd=repo_copy, env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     (tmp_path / "board").mkdir()
     with UnixBoard(tmp_path / "board", heap="100K") as b:
-        r = subprocess.run([sys.executable, "-m", "host.fleet", "deploy", "--port", b.url, "--robot-id", "0",
+        r = subprocess.run([sys.executable, "-m", "host.cli", "deploy", "--port", b.url, "--robot-id", "0",
                             "--resume"], cwd=repo_copy, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
     err = r.stderr.strip()

@@ -25,7 +25,7 @@ def test_defect9b_a_deployed_stand_in_board_keeps_its_key_and_config_private(tmp
         (tmp_path / "pack.toml").write_text('[pack]\nwifi_ssid = "pack-lab"\n'
                                             'motor_pins = [[25, 26], [27, 14], [32, 33]]\n[[robot]]\nid = 0\n')
         env = dict(os.environ, PACK_HOME=str(tmp_path / "home"), PACK_WIFI_PASSWORD="w1fi-secret-9b")
-        r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack", str(tmp_path / "pack.toml")],
+        r = subprocess.run([sys.executable, "-m", "host.cli", "provision", "--pack", str(tmp_path / "pack.toml")],
                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         monkeypatch.setenv("PACK_HOME", env["PACK_HOME"])

@@ -141,7 +141,7 @@ def test_closed_pipe_is_quiet():
 
 
 def test_python_m_errors_are_one_line_too(tmp_path):
-    # `python -m host.cli`: errors raised in other modules (sim_harness.figures) are caught as well
+    # `python -m host.cli`: errors raised in other modules (sim_harness.figures.paper) are caught as well
     a_file = tmp_path / "afile"
     a_file.write_text("")
     r = subprocess.run([sys.executable, "-m", "host.cli", "figures", "--out", str(a_file), "--only", "fig3",

@@ -10,8 +10,10 @@ import statistics
 import pytest
 
 from registry_names import UNKNOWN
-from sim_harness import compare, compare_cli, montecarlo, oracle, runner
-from sim_harness.kinematics import Pack
+from sim_harness.studies import compare, montecarlo
+from host import studies_cli
+from sim_harness import oracle, runner
+from sim_harness.worlds.kinematics import Pack
 from sim_harness.placement import PLACEMENTS, start_configuration
 
 
@@ -229,8 +231,8 @@ def test_push_keeps_the_two_pushed_agents_apart():
 
 def _cli(argv):
     ap = argparse.ArgumentParser()
-    compare_cli.add_compare(ap)
-    return compare_cli.do_compare(ap.parse_args(argv))
+    studies_cli.add_compare(ap)
+    return studies_cli.do_compare(ap.parse_args(argv))
 
 
 def test_cli_writes_the_report(tmp_path, capsys):

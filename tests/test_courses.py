@@ -8,7 +8,9 @@ import random
 
 from shared_algo import params
 from shared_algo.params import N_AGENTS
-from sim_harness import courses, runner, scenario
+from host import studies_cli
+from sim_harness.studies import courses
+from sim_harness import runner, scenario
 from sim_harness.placement import check_start, start_configuration
 from sim_harness.scenario import Scenario
 
@@ -176,11 +178,11 @@ def test_small_benchmark_has_the_report_fields_on_any_worker_count(tmp_path, cap
     assert {"best", "best_success_rate", "meets_95", "paper_lab_reference"} <= set(rep1)
     # the command
     ap = argparse.ArgumentParser()
-    courses.add_courses(ap)
+    studies_cli.add_courses(ap)
     out = tmp_path / "c.json"
     args = ap.parse_args(["--controllers", "toggle", "--courses", "4", "--workers", "2", "--json", str(out),
                           "--limit-s", "12", "--quiet", "--export", str(tmp_path / "sc")])
-    assert courses.do_courses(args) == 0
+    assert studies_cli.do_courses(args) == 0
     text = capsys.readouterr().out
     assert "toggle, route planned: " in text and "narrow" in text and "best: toggle" in text
     rep = json.loads(out.read_text())

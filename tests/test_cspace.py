@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from shared_algo.params import geometry, node_of, side_of
-from sim_harness import cspace as cs
+from sim_harness.worlds import cspace as cs
 
 PRESETS = ("lab", "paper-sim")
 

@@ -6,7 +6,9 @@ import pytest
 from PIL import Image
 
 from shared_algo.params import geometry
-from sim_harness import fig_maps, fig_theory, figures, runner
+from host import studies_cli
+from sim_harness.figures import maps as fig_maps, paper as figures, theory as fig_theory
+from sim_harness import runner
 
 PNGS = ("fig3_singular.png", "sec3b_velocity.png", "fig5_lift_map.png", "fig6_lift_map_pair.png",
         "fig7_move_away.png", "sec4b_error_bound.png", "fig8_obstacle_course.png",
@@ -79,7 +81,7 @@ def test_lift_maps(generated):
 def test_moving_around_the_circle_leaves_the_load_in_place():
     # Fig. 1's observation, which the maps rely on: an agent going round its node's projection
     # circle (the others fixed) turns its rod about the node; the solved load does not move
-    from sim_harness.kinematics import Pack
+    from sim_harness.worlds.kinematics import Pack
     g = geometry("paper-sim")
     ax, ay, nodes = fig_maps.level_configuration(g, fig_maps.nominal_offsets(g))
     m = fig_maps.ring(g, ax, ay, nodes, 0, n=12)
@@ -127,22 +129,22 @@ def test_fig8_and_fig9(generated):
 
 def test_command(tmp_path, capsys):
     p = argparse.ArgumentParser()
-    figures.add_figures(p)
-    assert figures.do_figures(p.parse_args(["--out", str(tmp_path), "--only", "bound", "--only", "sec3b",
+    studies_cli.add_figures(p)
+    assert studies_cli.do_figures(p.parse_args(["--out", str(tmp_path), "--only", "bound", "--only", "sec3b",
                                             "--quiet"])) == 0
     assert (tmp_path / "sec4b_error_bound.png").exists() and not (tmp_path / "fig5_lift_map.png").exists()
-    assert figures.do_figures(p.parse_args(["--out", str(tmp_path), "--only", "bound"])) == 0
+    assert studies_cli.do_figures(p.parse_args(["--out", str(tmp_path), "--only", "bound"])) == 0
     assert "Sec. IV.B: formula 2.50 deg" in capsys.readouterr().out
     from host.cli import PackError
     with pytest.raises(PackError):
-        figures.do_figures(p.parse_args(["--out", str(tmp_path), "--trials", "0"]))
+        studies_cli.do_figures(p.parse_args(["--out", str(tmp_path), "--trials", "0"]))
 
 
 def test_inward_step_matches_the_21d_corrector():
     # the fast kinematics' answer for a map's step equals the 21-D model's corrector (Sec. III.B)
     # followed along the same 2 mm in 20 substeps, even where the linearised sign differs
     import numpy as np
-    from sim_harness import cspace
+    from sim_harness.worlds import cspace
     g = geometry("paper-sim")
     ax, ay, nodes = fig_maps.level_configuration(g, [-81.6, 11.9, -19.2, 39.0, -9.8, 120.0])
     m = fig_maps.ring(g, ax, ay, nodes, 5, n=36)

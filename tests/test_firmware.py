@@ -1,7 +1,6 @@
 """The robot firmware (firmware/) on the real MicroPython unix port, driven over real UDP on
 127.0.0.1 by CPython. Expected wheel speeds are computed here with the same shared_algo code.
 Every wait is bounded; every robot process is killed by its pid when its test ends."""
-import importlib.util
 import math
 import os
 import pathlib
@@ -20,9 +19,7 @@ from shared_algo.params import controller_params
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ROBOT_HEAP = "110K"  # host.fleet.firmware.ROBOT_HEAP (test_the_stand_ins_have_the_robots_heap)
-_spec = importlib.util.spec_from_file_location("firmware_soak", ROOT / "firmware" / "soak.py")
-soak = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+from host.fleet import soak  # noqa: E402
 Firmware = soak.FirmwareProcess
 example_measurement = soak.example_measurement
 

@@ -1,10 +1,9 @@
 """Replay and lockout attacks on the real firmware (issue 13, defects 1, 2 and 4): the MicroPython
-unix port robot (firmware/soak.py's FirmwareProcess), `pack` commands as the user runs them and
+unix port robot (host/fleet/soak.py's FirmwareProcess), `pack` commands as the user runs them and
 `pack relay --record`, on loopback. A capture is what an attacker on the network has: every
 datagram the tools sent, kept by a socket in the middle, and a relay recording's packets."""
 import hashlib
 import hmac
-import importlib.util
 import os
 import struct
 import pathlib
@@ -17,15 +16,13 @@ import pytest
 
 from host.cli import main as pack_main
 from host.fleet import commands, home
-from host.replay import read_packets
+from host.relay.replay import read_packets
 from shared_algo import wire
 
 import waiting
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("sessions_soak", ROOT / "firmware" / "soak.py")
-soak = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+from host.fleet import soak  # noqa: E402
 GEOM = {"wheel_radius_m": 0.03, "base_radius_m": 0.1, "max_wheel_speed_rad_s": 10.0,
         "wheel_offset_rad": 0.3}
 MONTH_NS = 30 * 86400 * 10**9  # v1's millisecond numbers wrapped mod 2^32 every 49.7 days

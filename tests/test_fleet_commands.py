@@ -1,7 +1,6 @@
 """Pack commands host-in-the-loop: six robots (the real firmware on the MicroPython unix port,
-firmware/soak.py's FirmwareProcess) on 127.0.0.10..15, one UDP port, known from the pack file's
+host/fleet/soak.py's FirmwareProcess) on 127.0.0.10..15, one UDP port, known from the pack file's
 addresses; `pack arm | start | stop | estop | clear-estop` as the user runs them."""
-import importlib.util
 import os
 import pathlib
 import re
@@ -17,9 +16,7 @@ from shared_algo import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
-_spec = importlib.util.spec_from_file_location("fleet_soak", ROOT / "firmware" / "soak.py")
-soak = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+from host.fleet import soak  # noqa: E402
 ADDR = ["127.0.0.%d" % (10 + i) for i in range(6)]
 
 
@@ -66,7 +63,7 @@ def states(key, port):
 
 
 def pack(args):
-    return subprocess.run([sys.executable, "-m", "host.fleet"] + args, cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "host.cli"] + args, cwd=ROOT,
                           env=dict(os.environ), capture_output=True, text=True, timeout=60)
 
 

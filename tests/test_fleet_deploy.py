@@ -49,7 +49,7 @@ def lab(tmp_path_factory):
         "\n[[robot]]\nid = 0\n[[robot]]\nid = 1\ncontroller = \"trim\"\n"
         "params = {trim_tau = 0.08}\n" % port)
     env = dict(os.environ, PACK_HOME=str(tmp / "home"), PACK_WIFI_PASSWORD=PASSWORD)
-    r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack",
+    r = subprocess.run([sys.executable, "-m", "host.cli", "provision", "--pack",
                         str(tmp / "pack.toml")], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, r.stderr
@@ -82,7 +82,7 @@ def board_from(tmp_path, template=None, name="board"):
 
 
 def pack(args, env):
-    return subprocess.run([sys.executable, "-m", "host.fleet"] + args, cwd=ROOT, env=env,
+    return subprocess.run([sys.executable, "-m", "host.cli"] + args, cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -308,7 +308,7 @@ def _local_imports(path, known):
 def test_the_deploy_list_is_what_the_firmware_imports(platform, hal):
     """Every local module main.py (and boot.py) reach is deployed, the controllers the registry
     imports by name too, and nothing else."""
-    mods = {p.stem: p for p in firmware.FIRMWARE.glob("*.py") if p.stem != "soak"}
+    mods = {p.stem: p for p in firmware.FIRMWARE.glob("*.py")}
     mods.update({"shared_algo." + p.stem: p for p in firmware.SHARED.glob("*.py")
                  if p.stem != "__init__"})
     mods["shared_algo"] = firmware.SHARED / "__init__.py"

@@ -3,7 +3,6 @@
 MicroPython answers for its own hostname), robots 0..4 are the real firmware on the MicroPython
 unix port at those addresses, robot 5 is absent; the relay is advertised as _pack-relay._udp."""
 import asyncio
-import importlib.util
 import json
 import os
 import pathlib
@@ -21,9 +20,7 @@ from shared_algo import wire
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LO = ["127.0.0.1"]
 pytestmark = pytest.mark.usefixtures("micropython")  # missing: fails (tests/needs.py)
-_spec = importlib.util.spec_from_file_location("fleet_soak_d", ROOT / "firmware" / "soak.py")
-soak = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+from host.fleet import soak  # noqa: E402
 ADDR = ["127.0.0.%d" % (10 + i) for i in range(6)]
 
 
@@ -131,7 +128,7 @@ def lan(tmp_path_factory):
 def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
     port = lan
     with mdns.register_relay(5810, name="lab-relay", interfaces=LO, properties={"mocap": "sim"}):
-        r = subprocess.run([sys.executable, "-m", "host.fleet", "discover", "--timeout-s", "1.5",
+        r = subprocess.run([sys.executable, "-m", "host.cli", "discover", "--timeout-s", "1.5",
                             "--mdns-interface", "127.0.0.1"], cwd=ROOT, env=dict(os.environ),
                            capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -124,7 +124,7 @@ def test_real_esptool_with_no_chip_on_the_port(tmp_path, port):
 
 def test_cli_line(tmp_path):
     import subprocess
-    r = subprocess.run([sys.executable, "-m", "host.fleet", "flash", "--port", "/dev/ttyUSB97",
+    r = subprocess.run([sys.executable, "-m", "host.cli", "flash", "--port", "/dev/ttyUSB97",
                         "--firmware", str(tmp_path / "x.bin")], capture_output=True, text=True,
                        timeout=60, cwd=os.path.dirname(os.path.dirname(__file__)))
     assert r.returncode == 1 and r.stderr.startswith("pack: flash: no serial port /dev/ttyUSB97")

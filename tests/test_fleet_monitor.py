@@ -87,7 +87,7 @@ def test_pty_device_read_only(tmp_path):
     tty.setraw(s)
     name = os.ttyname(s)
     try:
-        r = subprocess.Popen([sys.executable, "-m", "host.fleet", "monitor", "--port", name,
+        r = subprocess.Popen([sys.executable, "-m", "host.cli", "monitor", "--port", name,
                               "--log-dir", str(tmp_path), "--duration-s", "3"],
                              cwd=os.path.dirname(os.path.dirname(__file__)),
                              env=dict(os.environ, PYTHONUNBUFFERED="1"),

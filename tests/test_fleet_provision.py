@@ -45,7 +45,7 @@ motor_pins = [[4, 5], [18, 19], [21, 22]]
 
 def pack_cmd(args, env, stdin=subprocess.DEVNULL):
     """`pack ...` as a user runs it: a process, with host/cli.py's parser and error lines."""
-    return subprocess.run([sys.executable, "-m", "host.fleet"] + args, cwd=ROOT, env=env,
+    return subprocess.run([sys.executable, "-m", "host.cli"] + args, cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=60, stdin=stdin)
 
 
@@ -210,7 +210,7 @@ def test_the_prompt_is_getpass(tmp_path, monkeypatch):
 def test_pack_file_errors_are_one_line_naming_the_field(tmp_path, env, change, message):
     write_pack(tmp_path, PACK.replace(*change))
     assert PACK.replace(*change) != PACK
-    r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack", "pack.toml"],
+    r = subprocess.run([sys.executable, "-m", "host.cli", "provision", "--pack", "pack.toml"],
                        cwd=tmp_path, env=dict(env, PYTHONPATH=str(ROOT)), capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 1 and r.stdout == ""

@@ -13,7 +13,8 @@ AGREES_M = {"balance": 1e-8, "obstacle-course": 1e-6}
 
 from host.cli import main
 from registry_names import robot_names
-from sim_harness import hil, runner, scenario
+from host.standin import hil
+from sim_harness import runner, scenario
 
 
 @pytest.mark.parametrize("mode", ["onboard", "offboard"])

@@ -14,7 +14,8 @@ from host.cli import main
 from shared_algo import wire
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement
-from sim_harness import hil, scenario
+from host.standin import hil
+from sim_harness import scenario
 
 FORGER_KEY = bytes(range(2, 34))  # not the session's key (that one is os.urandom per session)
 

@@ -1,4 +1,4 @@
-"""The fast 6-PPSS solver `sim_harness.kinematics` as a user of the simulator relies on it:
+"""The fast 6-PPSS solver `sim_harness.worlds.kinematics` as a user of the simulator relies on it:
 constraints held after every tick of every built-in scenario, assembly branches (how many, and
 that a step never changes branch), behaviour near singular postures, infeasible motions, and the
 tilt / normal it reports."""
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from shared_algo.params import geometry
-from sim_harness import cspace as cs
-from sim_harness import kinematics as K
+from sim_harness.worlds import cspace as cs
+from sim_harness.worlds import kinematics as K
 from sim_harness import placement, runner, scenario
 from kinematics_helpers import agents_of, nodes_of, random_start
 

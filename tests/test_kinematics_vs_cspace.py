@@ -1,5 +1,5 @@
-"""Cross-checks of the fast solver `sim_harness.kinematics` (3 node angles, pure Python) against
-the paper's full configuration-space formulation `sim_harness.cspace` (numpy, c in R^21):
+"""Cross-checks of the fast solver `sim_harness.worlds.kinematics` (3 node angles, pure Python) against
+the paper's full configuration-space formulation `sim_harness.worlds.cspace` (numpy, c in R^21):
 same constraints, same forward kinematics step by step, same landing as one Eq. 4-5 step, and
 the J1 / J2 conditioning of Section III.A."""
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from shared_algo.params import geometry
-from sim_harness import cspace as cs
-from sim_harness import kinematics as K
+from sim_harness.worlds import cspace as cs
+from sim_harness.worlds import kinematics as K
 from kinematics_helpers import agents_of, nodes_of, random_start
 
 PRESETS = ("lab", "paper-sim")

@@ -12,12 +12,12 @@ import socket
 
 import pytest
 
-from host import packconfig, relay as rl
+from host.relay import packconfig, relay as rl
 from host.cli import main as pack_main
 from host.fleet import commands, deploy, home, provision
 from host.fleet.errors import FleetError
 from host.fleet.link import Link
-from host.mocap import RigidBody
+from host.relay.mocap import RigidBody
 from shared_algo import wire
 from test_relay import CONFIG, KEY, Capture, decoded, make_cfg, snapshot, start
 
@@ -116,8 +116,9 @@ def test_what_happened_between_status_lines_is_on_the_next_one(tmp_path):
 def test_pack_relay_names_a_misnamed_body_against_a_fake_motive(tmp_path, capsys):
     """The user's view: `pack relay` against (fake) Motive, whose model definitions name the
     bodies it streams."""
-    from sim_harness import motive_world, runner, scenario
-    from sim_harness.fake_motive import FakeMotive
+    from host.standin import motive_world
+    from sim_harness import runner, scenario
+    from host.standin.fake_motive import FakeMotive
     run = runner.run(scenario.load("balance"), horizon_s=1.0)
     with FakeMotive(motive_world.trace_bodies_fn(run), version=(4, 1), rate_hz=120, command_port=0,
                     data_port=0, multicast=False) as fake:
@@ -328,7 +329,7 @@ def test_reprovisioning_with_fewer_robots_removes_the_stale_ones(tmp_path, pack_
                                        "239.255.255.255), got '1.2.3.4'"),
 ])
 def test_a_bad_fake_motive_option_is_one_line(capsys, args, message):
-    from sim_harness import fake_motive
+    from host.standin import fake_motive
     for run in (fake_motive.main, lambda a: pack_main(["fake-motive"] + a)):
         try:
             rc = run(args)
@@ -341,7 +342,7 @@ def test_a_bad_fake_motive_option_is_one_line(capsys, args, message):
 
 # ---- 9, 10: replays ---------------------------------------------------------------------------------
 def replay_args(*argv):
-    from host import replay as rp
+    from host.relay import replay as rp
     p = argparse.ArgumentParser()
     rp.add_replay(p)
     return p.parse_args([str(a) for a in argv])
@@ -350,7 +351,7 @@ def replay_args(*argv):
 def record(tmp_path, name, mode="onboard", frames=240, chunk_size=None):
     """A recorded session (test_replay's), optionally in small chunks."""
     import test_replay
-    from host import recording
+    from host.relay import recording
     path = tmp_path / name
     if chunk_size is None:
         test_replay.record_session(tmp_path, path, mode=mode, frames=frames, gap_at=None, rate_hz=1000.0)
@@ -370,7 +371,7 @@ def record(tmp_path, name, mode="onboard", frames=240, chunk_size=None):
 
 
 def test_an_offboard_recording_replays_offboard(tmp_path, capsys):
-    from host import replay as rp
+    from host.relay import replay as rp
     off = record(tmp_path, "off.mcap", mode="offboard")
     onboard = tmp_path / "on"
     onboard.mkdir()
@@ -384,7 +385,7 @@ def test_an_offboard_recording_replays_offboard(tmp_path, capsys):
 
 
 def test_a_truncated_recording_is_compared_over_what_it_holds(tmp_path, capsys):
-    from host import replay as rp
+    from host.relay import replay as rp
     full = record(tmp_path, "s.mcap", frames=240, chunk_size=2048)
     cut = tmp_path / "cut.mcap"
     data = full.read_bytes()
@@ -399,7 +400,7 @@ def test_a_truncated_recording_is_compared_over_what_it_holds(tmp_path, capsys):
 
 
 def test_a_corrupt_recording_is_named_with_the_byte(tmp_path):
-    from host import replay as rp
+    from host.relay import replay as rp
     from host.cli import PackError
     good = record(tmp_path, "s.mcap", frames=120)
     data = bytearray(good.read_bytes())
@@ -419,9 +420,9 @@ def test_a_corrupt_recording_is_named_with_the_byte(tmp_path):
 
 
 def test_replay_messages_and_output_paths(tmp_path):
-    from host import replay as rp
+    from host.relay import replay as rp
     from host.cli import PackError
-    from host.recording import Recorder
+    from host.relay.recording import Recorder
     empty = tmp_path / "empty.mcap"
     Recorder(empty).close()
     make_cfg(tmp_path)
@@ -443,7 +444,7 @@ def test_replay_messages_and_output_paths(tmp_path):
 
 
 def test_a_packet_capture_given_to_replay_points_to_the_pcapng_source(tmp_path):
-    from host import replay as rp
+    from host.relay import replay as rp
     from host.cli import PackError
     from natnet_testdata import natnet_testdata
     cap = natnet_testdata() / "motive-2.1-natnet-3.0" / "traffic.pcapng"
@@ -455,8 +456,8 @@ def test_a_packet_capture_given_to_replay_points_to_the_pcapng_source(tmp_path):
 
 
 def test_natnet_source_names_the_bodies_of_its_model_definitions():
-    from host.mocap import NatNetSource
-    from sim_harness.fake_motive import FakeMotive
+    from host.relay.mocap import NatNetSource
+    from host.standin.fake_motive import FakeMotive
     bodies = lambda t: [(1, "robot0", (0.0, 0.0, 0.0), (0, 0, 0, 1)), (2, "box", (1.0, 0.0, 0.0), (0, 0, 0, 1))]  # noqa: E731
     with FakeMotive(bodies, version=(4, 1), rate_hz=100, command_port=0, data_port=0, multicast=False) as fake:
         src = NatNetSource("127.0.0.1", command_port=fake.command_port, multicast=False)

@@ -2,7 +2,7 @@
 import json
 
 from host.cli import main
-from sim_harness import montecarlo
+from sim_harness.studies import montecarlo
 
 
 def test_same_trials_on_any_worker_count():

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from host import natnet as nn
-from host.pcapng import PcapngError, read_udp
+from host.natnet.pcapng import PcapngError, read_udp
 from natnet_testdata import natnet_testdata
 
 

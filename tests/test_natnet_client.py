@@ -1,10 +1,10 @@
 """NatNet client and fake Motive on loopback; plus clients nobody on this team wrote.
 
-- host.natnet_client against sim_harness.fake_motive for NatNet 3.0, 3.1, 4.0,
+- host.natnet.client against host.standin.fake_motive for NatNet 3.0, 3.1, 4.0,
   4.1 and 4.2, multicast (239.255.42.99 on lo) and unicast: connect, model
   definitions, poses, latency fields, newest-frame bookkeeping, keep-alives,
   junk sent to the client's and the server's sockets.
-- host.mocap sources (natnet, motioncapture) and the axis conversion.
+- host.relay.mocap sources (natnet, motioncapture) and the axis conversion.
 - the PyPI ``natnet`` client (TimSchneider42/python-natnet-client) and the PyPI
   ``motioncapture`` module (libmotioncapture) against the fake Motive: they
   must read the poses the fake serves.
@@ -26,10 +26,10 @@ import needs
 import pytest
 import waiting
 
-from host import mocap
+from host.relay import mocap
 from host import natnet as nn
-from host.natnet_client import NatNetClient, NatNetClientError
-from sim_harness.fake_motive import FakeMotive, demo_bodies, main as fake_main
+from host.natnet.client import NatNetClient, NatNetClientError
+from host.standin.fake_motive import FakeMotive, demo_bodies, main as fake_main
 
 GROUP = "239.255.42.99"
 LO = "127.0.0.1"
@@ -458,7 +458,7 @@ def test_server_speaking_an_unknown_version_is_a_clear_error():
         srv.close()
 
 
-# --- host.mocap ------------------------------------------------------------------------------
+# --- host.relay.mocap ------------------------------------------------------------------------------
 def test_axis_conversion_is_a_proper_rotation():
     pos, quat = mocap.to_pack_frame((1.0, 2.0, 3.0), (0.1, 0.2, 0.3, 0.9), "y")
     assert pos == (1.0, -3.0, 2.0) and quat == (0.1, -0.3, 0.2, 0.9)
@@ -633,7 +633,7 @@ _MOTIONCAPTURE_CHILD = textwrap.dedent("""
 _MOCAP_SOURCE_CHILD = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, sys.argv[3])
-    from host import mocap
+    from host.relay import mocap
     src = mocap.make_source("motioncapture", hostname="127.0.0.1", interface_ip="127.0.0.1",
                             port_command=sys.argv[1], up_axis="y")
     src.open()

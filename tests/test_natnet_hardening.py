@@ -1,5 +1,5 @@
 """The NatNet side of issue 13, with real Motive bytes (tests/natnet_testdata.py: Motive 2.1,
-NatNet 3.0) over loopback UDP to host.natnet_client / host.mocap, where the defects were found:
+NatNet 3.0) over loopback UDP to host.natnet.client / host.relay.mocap, where the defects were found:
 
 - defect 7: a 65 KB datagram of 13,000 empty marker sets took 33-112 ms to reject (the parser's
   cost), and the drain had a count budget but no time budget;
@@ -14,11 +14,11 @@ import time
 
 import pytest
 
-from host import mocap
+from host.relay import mocap
 from host import natnet as nn
-from host.natnet_client import NatNetClient
+from host.natnet.client import NatNetClient
 from natnet_testdata import natnet_testdata
-from sim_harness.fake_motive import FakeMotive
+from host.standin.fake_motive import FakeMotive
 import waiting
 
 LO = "127.0.0.1"
@@ -31,7 +31,7 @@ def real(name):
 
 def real_frames(n):
     """The first n frames of the real Motive session (traffic.pcapng), as sent."""
-    from host.pcapng import iter_udp
+    from host.natnet.pcapng import iter_udp
     out = []
     for d in iter_udp(natnet_testdata() / "motive-2.1-natnet-3.0" / "traffic.pcapng"):
         if nn.peek_message_id(d.payload) == nn.NAT_FRAMEOFDATA:
@@ -95,7 +95,7 @@ def test_defect7_a_datagram_of_13000_empty_marker_sets_is_refused_at_its_count()
 
 def test_the_real_session_still_parses_whole():
     """Every NatNet datagram Motive sent in the real session parses as before."""
-    from host.pcapng import iter_udp
+    from host.natnet.pcapng import iter_udp
     frames = 0
     for d in iter_udp(natnet_testdata() / "motive-2.1-natnet-3.0" / "traffic.pcapng"):
         if d.src_port in (1510, 1511):

@@ -13,7 +13,8 @@ import pytest
 
 from shared_algo.params import geometry
 from shared_algo.sensing import Measurement
-from sim_harness import montecarlo, runner, scenario
+from sim_harness.studies import montecarlo
+from sim_harness import runner, scenario
 
 N = 20000
 

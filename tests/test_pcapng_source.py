@@ -7,10 +7,11 @@ import time
 
 import pytest
 
-from host import natnet as nn, packconfig, relay as rl
+from host import natnet as nn
+from host.relay import packconfig, relay as rl
 from host.cli import main as pack_main
-from host.mocap import MocapError, make_source
-from host.pcapng import read_udp
+from host.relay.mocap import MocapError, make_source
+from host.natnet.pcapng import read_udp
 from natnet_testdata import natnet_testdata
 from test_natnet import d2, make_pcapng, parse_sampleclient
 from test_relay import CONFIG, KEY, Capture

@@ -301,14 +301,14 @@ def test_pack_deploy_puts_it_on_a_board_whose_self_test_makes_it(tree, tmp_path)
     for kp, rc in (("0", 1), ("3.0", 0)):
         pack_toml.write_text('[pack]\nwifi_ssid = "lab"\nmotor_pins = [[25, 26], [27, 14], [32, 33]]\n'
                              '[[robot]]\nid = 0\ncontroller = "%s"\nparams = {throwaway_pd_kp = %s}\n' % (NAME, kp))
-        r = subprocess.run([sys.executable, "-m", "host.fleet", "provision", "--pack", str(pack_toml)],
+        r = subprocess.run([sys.executable, "-m", "host.cli", "provision", "--pack", str(pack_toml)],
                            cwd=folder, env=env, capture_output=True, text=True, timeout=60)
         assert r.returncode == rc, r.stdout + r.stderr
     assert "onboard %s/lab throwaway_pd_kp=3," % NAME in r.stdout, r.stdout
     board = tmp_path / "board"
     board.mkdir()
     with UnixBoard(board, heap="100K") as b:
-        r = subprocess.run([sys.executable, "-m", "host.fleet", "deploy", "--port", b.url, "--robot-id", "0",
+        r = subprocess.run([sys.executable, "-m", "host.cli", "deploy", "--port", b.url, "--robot-id", "0",
                             "--resume", "--mpy"], cwd=folder, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"self-test: .*config ok \(id 0, .*onboard %s/lab throwaway_pd_kp=3," % NAME, r.stdout), r.stdout

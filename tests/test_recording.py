@@ -11,9 +11,9 @@ import pytest
 needs.module("mcap", "the install brings it")
 from mcap.reader import make_reader  # noqa: E402
 
-from host import relay as rl  # noqa: E402
-from host.mocap import RigidBody  # noqa: E402
-from host.recording import Recorder, RecordingError, TOPICS, packet_record, snapshot_record  # noqa: E402
+from host.relay import relay as rl  # noqa: E402
+from host.relay.mocap import RigidBody  # noqa: E402
+from host.relay.recording import Recorder, RecordingError, TOPICS, packet_record, snapshot_record  # noqa: E402
 from shared_algo import wire  # noqa: E402
 from test_relay import KEY, Capture, make_cfg, snapshot, start  # noqa: E402
 
@@ -171,7 +171,7 @@ def test_recording_errors_are_one_line(tmp_path):
 
 
 def test_run_records_status_and_flushes(tmp_path):
-    """host.relay.run gives the recorder each status and flushes after each frame."""
+    """host.relay.relay.run gives the recorder each status and flushes after each frame."""
     cfg = make_cfg(tmp_path)
     ax, ay, hd, nodes = start()
     clock = [0.0]

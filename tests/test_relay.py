@@ -5,8 +5,8 @@ import time
 
 import pytest
 
-from host import packconfig, relay as rl
-from host.mocap import RigidBody, Snapshot
+from host.relay import packconfig, relay as rl
+from host.relay.mocap import RigidBody, Snapshot
 from shared_algo import wire
 from shared_algo.params import side_of
 from sim_harness import scenario
@@ -261,7 +261,8 @@ def test_load_as_one_body_gives_its_nodes(tmp_path):
 
 def test_sim_source_drives_the_relay(tmp_path):
     # the simulator as a mocap source: its frames make the relay send each robot its measurement
-    from host.mocap import make_source
+    from host.relay.mocap import make_source
+    from host.standin import sim_source  # noqa: F401  (registers `sim`)
     cfg = make_cfg(tmp_path)
     cfg.corner_bodies = ["corner0", "corner1", "corner2"]
     cfg.obstacle_bodies = []

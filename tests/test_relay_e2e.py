@@ -7,8 +7,9 @@ import struct
 
 from host.cli import main
 from shared_algo import wire
-from sim_harness import motive_world, runner, scenario
-from sim_harness.fake_motive import FakeMotive
+from host.standin import motive_world
+from sim_harness import runner, scenario
+from host.standin.fake_motive import FakeMotive
 
 KEY = bytes(range(7, 39))
 
@@ -171,7 +172,7 @@ def test_kill_ends_the_relay_between_frames_and_stops_every_robot(tmp_path):
     import sys
     import time
 
-    from host import packconfig, replay
+    from host.relay import packconfig, replay
     sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(6)]
     proc = None
     try:

@@ -213,8 +213,8 @@ def test_defect8_a_telemetry_flood_does_not_starve_the_measurements(tmp_path):
 def test_defect8_one_telemetry_drain_reads_at_most_64_datagrams(tmp_path):
     """The same, deterministic: 300 bad-tag telemetry datagrams waiting on the relay's real UDP
     socket; one drain() (one turn of the relay's loop) read them all, whatever came in meanwhile."""
-    from host import packconfig
-    from host import relay as rl
+    from host.relay import packconfig
+    from host.relay import relay as rl
     robots = "".join('[[robots]]\nid = %d\nbody = "robot%d"\naddress = "127.0.0.1"\n' % (i, i) for i in range(6))
     (tmp_path / "pack.toml").write_text('[load]\nbody = "load"\n' + robots)
     cfg = packconfig.load(tmp_path / "pack.toml")
@@ -292,7 +292,7 @@ def test_recording_is_owner_only_from_its_creation(tmp_path):
         old = tmp_path / "old.mcap"
         old.write_bytes(b"x" * 100)
         os.chmod(old, 0o644)
-        from host.recording import Recorder
+        from host.relay.recording import Recorder
         r = Recorder(old)
         assert stat.S_IMODE(os.stat(old).st_mode) == 0o600 and os.path.getsize(old) <= 100
         r.close()
@@ -306,7 +306,7 @@ def test_recording_is_owner_only_from_its_creation(tmp_path):
     ("max_speed_m_s", '"fast"', "pack.max_speed_m_s: expected a number, got 'fast'"),
 ])
 def test_the_bounds_are_pack_config_fields_checked_as_every_field(tmp_path, field, value, message):
-    from host import packconfig
+    from host.relay import packconfig
     robots = "".join('[[robots]]\nid = %d\nbody = "robot%d"\naddress = "127.0.0.1"\n' % (i, i) for i in range(6))
     good = tmp_path / "good.toml"
     good.write_text('[pack]\nroom_m = 12.5\nmax_speed_m_s = 2\n[load]\nbody = "load"\n' + robots)
@@ -329,7 +329,7 @@ def test_defect3_a_body_that_jumps_is_lost_for_that_frame_and_taken_where_it_sta
     """A jump no body makes (2 m in one 8 ms frame, inside the room) is lost tracking for that
     body: its robot gets a stop and nothing built on the jumped pose. Back where it was, it goes
     on; staying at the new place for 3 frames, it is taken there (a body really moved)."""
-    from host import relay as rl
+    from host.relay import relay as rl
     from test_relay import Capture, make_cfg, snapshot, start
     cfg = make_cfg(tmp_path)  # rate_hz = 1000: every frame is sent
     ax, ay, hd, nodes = start()

@@ -10,8 +10,8 @@ import pytest
 
 needs.module("mcap", "the install brings it")
 
-from host import mocap, packconfig, relay as rl, replay as rp  # noqa: E402
-from host.recording import Recorder  # noqa: E402
+from host.relay import mocap, packconfig, relay as rl, replay as rp  # noqa: E402
+from host.relay.recording import Recorder  # noqa: E402
 from shared_algo import wire  # noqa: E402
 from sim_harness import runner, scenario  # noqa: E402
 from test_relay import KEY, Capture, make_cfg, snapshot, start  # noqa: E402
@@ -19,7 +19,7 @@ from test_relay import KEY, Capture, make_cfg, snapshot, start  # noqa: E402
 
 def record_session(tmp_path, path, mode="onboard", rate_hz=50.0, frames=240, gap_at=200):
     """A relay session driven by synthetic snapshots at 120 Hz, on an injected clock the way
-    host.relay.run drives it (10 ms polls): agents drifting, robot 4 losing tracking for a
+    host.relay.relay.run drives it (10 ms polls): agents drifting, robot 4 losing tracking for a
     while, a silence of 150 ms (the relay stops the pack), then the relay ends."""
     cfg = make_cfg(tmp_path, mode)
     cfg.rate_hz = rate_hz  # below the frame rate: the rate limit decides on the clock
@@ -270,10 +270,10 @@ def test_the_replay_command(tmp_path, capsys):
 
 
 def test_a_live_natnet_session_replays_to_the_same_packets(tmp_path):
-    """FakeMotive -> NatNet -> host.relay.run with a Recorder (real UDP on loopback, 120 Hz frames,
+    """FakeMotive -> NatNet -> host.relay.relay.run with a Recorder (real UDP on loopback, 120 Hz frames,
     rate_hz 50: the rate limit decides on the clock), then the file through a fresh relay."""
-    from sim_harness import motive_world
-    from sim_harness.fake_motive import FakeMotive
+    from host.standin import motive_world
+    from host.standin.fake_motive import FakeMotive
     sc = scenario.load("balance")
     run = runner.run(sc, horizon_s=2.0)
     (tmp_path / "pack.key").write_text(KEY.hex())

@@ -1,16 +1,17 @@
-"""The planned route (host.route): round the obstacles the pack cannot straddle, straight past
+"""The planned route (sim_harness.route): round the obstacles the pack cannot straddle, straight past
 the rest; in the simulator, the courses and the relay."""
 import math
 
 import pytest
 
-from host import packconfig, relay as rl
-from host.route import Route, RouteError, level_footprint_radius, must_go_round, straddle_gap
+from host.relay import packconfig, relay as rl
+from sim_harness.route import Route, RouteError, level_footprint_radius, must_go_round, straddle_gap
 from shared_algo.params import geometry
-from sim_harness import courses, runner, scenario
-from sim_harness.courses import obstacle_clearance
+from sim_harness.studies import courses
+from sim_harness import runner, scenario
+from sim_harness.studies.courses import obstacle_clearance
 from tests.test_relay import KEY, Capture, decoded, snapshot, start
-from host.mocap import RigidBody
+from host.relay.mocap import RigidBody
 from shared_algo import wire
 
 G = geometry("paper-sim")
@@ -218,7 +219,7 @@ def test_robots_on_micropython_reach_a_goal_behind_a_wide_disc_along_the_route(w
     # course 30 of seed 1: the goal behind a disc 0.49 m across. Host-in-the-loop, the six
     # robots run trim as deployed (mpy); "motive": the relay plans the route from the disc's
     # tracked body, as in the lab, and tells each robot its own measurement along it.
-    from sim_harness import hil
+    from host.standin import hil
     c = courses.make_course(30, seed=1)
     assert c.family == "behind" and c.params["disc_r_m"] > 0.2 and not c.scenario.polygons
     sc = c.scenario
@@ -237,7 +238,7 @@ def test_robots_on_micropython_reach_a_goal_behind_a_wide_disc_along_the_route(w
 def test_a_large_room_is_planned_on_a_coarser_grid_of_bounded_size():
     # the relay plans between mocap frames: the grid never exceeds MAX_CELLS, so even a search
     # that must visit every cell (no way) stays short
-    from host.route import BORDER_M, MAX_CELLS, RESOLUTION_M
+    from sim_harness.route import BORDER_M, MAX_CELLS, RESOLUTION_M
     near = Route((0.0, 0.0), (3.0, 0.0), [], [WALL], G)
     assert near.resolution_m == RESOLUTION_M
     r = Route((0.0, 0.0), (15.0, 15.0), [(7.5, 7.5, 0.4)], [], G)

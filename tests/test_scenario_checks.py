@@ -6,7 +6,8 @@ import random
 import pytest
 
 from host.cli import main
-from sim_harness import montecarlo, runner, scenario
+from sim_harness.studies import montecarlo
+from sim_harness import runner, scenario
 from sim_harness.placement import PlacementError, obstacle_problem, start_configuration
 
 

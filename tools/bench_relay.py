@@ -3,9 +3,9 @@
     python tools/bench_relay.py                  # 30 s per case: 6 robots at 360 Hz, 60 at 120 Hz
     python tools/bench_relay.py --duration-s 5 --record --multicast
 
-The chain, as in the lab: a FakeMotive (sim_harness.fake_motive, its own process) streams NatNet
-4.1 frames, unicast to the client (or multicast, --multicast) on 127.0.0.1 -> host.mocap's
-NatNetSource -> host.relay.Relay (one per pack of six, every one handling the same frame) ->
+The chain, as in the lab: a FakeMotive (host.standin.fake_motive, its own process) streams NatNet
+4.1 frames, unicast to the client (or multicast, --multicast) on 127.0.0.1 -> host.relay.mocap's
+NatNetSource -> host.relay.relay.Relay (one per pack of six, every one handling the same frame) ->
 sendto 127.0.0.1 robot ports, plain UDP sinks in a third process that count what arrives
 (reading every 10 ms, not woken by each datagram: robots are other machines, and a sink woken
 by each sendto would preempt the relay on a small host).
@@ -72,7 +72,7 @@ def bodies_fn(n_packs):
     """bodies_fn(t) for FakeMotive: every pack's robots and corners in Motive's axes (Y up)."""
     agents, nodes = pack_poses()
 
-    def motive(x, y, z):  # pack (Z up) -> Motive (Y up): inverse of host.mocap.to_pack_frame
+    def motive(x, y, z):  # pack (Z up) -> Motive (Y up): inverse of host.relay.mocap.to_pack_frame
         return (x, z, -y)
 
     def fn(t):
@@ -90,7 +90,7 @@ def bodies_fn(n_packs):
 
 
 def pack_config(k, ports, key_file, mode="onboard"):
-    from host import packconfig
+    from host.relay import packconfig
     robots = "".join('[[robots]]\nid = %d\nbody = "%s"\naddress = "127.0.0.1"\nport = %d\n'
                      % (i, robot_body(k, i), ports[i]) for i in range(6))
     text = ('[pack]\npreset = "paper-sim"\nmode = "%s"\nkey_file = "%s"\nrate_hz = 1000\n'
@@ -102,7 +102,7 @@ def pack_config(k, ports, key_file, mode="onboard"):
 
 # ---- child processes ------------------------------------------------------------------------------
 def _serve_fake(args):
-    from sim_harness.fake_motive import FakeMotive
+    from host.standin.fake_motive import FakeMotive
     fake = FakeMotive(bodies_fn(args.packs), version=(4, 1), rate_hz=args.rate_hz, command_port=0,
                       data_port=0, multicast=args.multicast, interface="127.0.0.1",
                       max_duration_s=args.serve_s)
@@ -193,8 +193,8 @@ def _pct(xs, q):
 def run_case(packs=1, rate_hz=360.0, duration_s=30.0, warmup_s=1.0, multicast=False, mode="onboard",
              record=None):
     """Run the chain for warmup_s + duration_s; returns a dict of figures (see the module docstring).
-    record: an MCAP path to record the first pack's session to (host.recording)."""
-    from host import mocap, relay as rl
+    record: an MCAP path to record the first pack's session to (host.relay.recording)."""
+    from host.relay import mocap, relay as rl
     serve_s = warmup_s + duration_s + 15.0
     fake = sinks = None
     socks = []
@@ -214,7 +214,7 @@ def run_case(packs=1, rate_hz=360.0, duration_s=30.0, warmup_s=1.0, multicast=Fa
             s.setblocking(False)
             socks.append(s)
             if record is not None and k == 0:
-                from host.recording import Recorder
+                from host.relay.recording import Recorder
                 rec = Recorder(record, config=cfg)
             relays.append(rl.Relay(cfg, cfg.key(), sock=s, recorder=rec if k == 0 else None))
             if rec is not None and k == 0:
@@ -259,7 +259,7 @@ def _measure(src, relays, warmup_s, duration_s, rate_hz):
     next_status = t_start + 1.0
     measuring = False
     max_polls = int((warmup_s + duration_s) * (rate_hz + 200)) + 1000
-    for _ in range(max_polls):  # host.relay.run's loop, for every pack
+    for _ in range(max_polls):  # host.relay.relay.run's loop, for every pack
         now = time.monotonic()
         if now >= t_end:
             break
@@ -387,7 +387,7 @@ def main(argv=None):
     print(table(rows))
     for r in rows:
         if r["record_ms_per_frame"] is not None:
-            print("recording (host.recording, MCAP zstd, flushed after each frame): %.3f ms per frame, "
+            print("recording (host.relay.recording, MCAP zstd, flushed after each frame): %.3f ms per frame, "
                   "%d bytes for %.0f s" % (r["record_ms_per_frame"], r["recording_bytes"], r["window_s"]))
         if r["stops"]:
             print("note: %d robots @ %g Hz: %s" % (r["robots"], r["rate_hz"], "; ".join(r["stops"])))

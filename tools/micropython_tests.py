@@ -19,7 +19,7 @@ How a module runs (what `tests/test_on_micropython.py` checks, through `check()`
   heap) may then decide the outcome.
 
 The firmware (`--firmware`): firmware/main.py with each controller, from source and as `.mpy`,
-through a short lockstep soak (firmware/soak.py: arm, start, measurements with three obstacle
+through a short lockstep soak (host/fleet/soak.py: arm, start, measurements with three obstacle
 returns, telemetry back): the smallest heap each passes at against the robot's heap
 (ROBOT_HEAP_KB, an ESP32 without PSRAM), and the worst free heap after a collection over the
 soak at the robot's heap. The `.mpy` rows must keep 15 % to spare (that is how robots are
@@ -155,8 +155,7 @@ def margin(need_kb, heap_kb):
 
 def firmware_soak(controller, mpy, heap_kb, iterations=SOAK_ITERATIONS):
     """The firmware with `controller` through a short soak; -> (passed, figures or reason)."""
-    sys.path.insert(0, str(ROOT / "firmware"))
-    import soak  # firmware/soak.py: host-side driver of the firmware on the unix port
+    from host.fleet import soak  # the host-side driver of the firmware on the unix port
     try:
         return True, soak.soak(iterations, heap="%dK" % heap_kb, controller=controller, mpy=mpy)
     except RuntimeError as e:

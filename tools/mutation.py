@@ -97,8 +97,8 @@ SCOPES = {
     "relay": {
         "about": "the relay's safety checks: input guard, and the stop / tilt / timeout paths",
         "mutate": {
-            "host/relay_guard.py": None,
-            "host/relay.py": ["Relay.on_snapshot", "Relay.on_silence", "Relay.stop_robot",
+            "host/relay/guard.py": None,
+            "host/relay/relay.py": ["Relay.on_snapshot", "Relay.on_silence", "Relay.stop_robot",
                               "Relay.stop_pack", "_tilt_deg", "run"],
         },
         "pytest": ["tests/test_relay.py", "tests/test_relay_hardening.py", "tests/test_relay_guard*.py"],

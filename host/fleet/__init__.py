@@ -10,7 +10,10 @@
 Each command is a `do_x(args)` and an `add_x(parser)` in its module; COMMANDS below are the
 entries of host/cli.py's table. The modules are imported when a command runs, so `pack sim` does
 not load zeroconf or pyserial. Errors are FleetError (errors.py); the handlers here turn them into
-host.cli.PackError, one `pack: <command>: <line>` per line.
+host.args.PackError, one `pack: <command>: <line>` per line. Also here: the unix-port stand-in
+board (unixboard), the firmware soak (soak) and the MicroPython benchmark (bench_micropython).
+Imports host.args, shared_algo and the robot's files (firmware); never host.relay, host.standin
+or host.cli.
 """
 import importlib
 import sys
@@ -24,7 +27,7 @@ def _module(name):
 
 def _handler(module, fn):
     def do(args):
-        from host.cli import PackError
+        from host.args import PackError
         try:
             return getattr(_module(module), fn)(args)
         except FleetError as e:

@@ -1,6 +1,6 @@
 """Benchmark of the per-agent hot path on the real MicroPython interpreter (not a test).
 
-    python tools/bench_micropython.py [--steps 2000]
+    python host/fleet/bench_micropython.py [--steps 2000]
 
 Times the step of every registered controller (shared_algo/controller.py CONTROLLERS, in wire-id
 order: `toggle`, `trim`, then any added; a realistic Measurement: below the desired height, goal
@@ -30,7 +30,7 @@ import subprocess
 import sys
 import tempfile
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 HEAP = "64K"
 _ALLOC_BATCH = 5
 _REPEAT = 3  # timed runs per figure; the median is shown

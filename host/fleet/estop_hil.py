@@ -1,5 +1,5 @@
 """E-stop acknowledgement times, host-in-the-loop: six robots (the real firmware on the
-MicroPython unix port, firmware/soak.py's FirmwareProcess) on 127.0.0.10..15, one UDP port, armed
+MicroPython unix port, host/fleet/soak.py's FirmwareProcess) on 127.0.0.10..15, one UDP port, armed
 and running while a stand-in relay sends each one measurements at 50 Hz; then `pack estop` as the
 user runs it (commands.send, a pack file and key in a temporary pack home), round after round.
 
@@ -10,7 +10,6 @@ Prints, per robot, the time from the first e-stop packet sent to its acknowledge
 the packet had to be sent again (resent every 10 ms until acknowledged).
 """
 import argparse
-import importlib.util
 import os
 import socket
 import sys
@@ -18,17 +17,10 @@ import tempfile
 import threading
 import time
 
-from host.fleet import commands, firmware, home
+from host.fleet import commands, firmware, home, soak
 from shared_algo import wire
 
 N = 6
-
-
-def _soak():
-    spec = importlib.util.spec_from_file_location("pack_soak", firmware.FIRMWARE / "soak.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _relay(key, robots, hz, stop, example):
@@ -62,7 +54,6 @@ def _relay(key, robots, hz, stop, example):
 
 def measure(rounds=20, load_hz=50.0, out=print):
     """-> {robot id: [link.Ack per round]} (.ms: first packet sent to acknowledgement)"""
-    soak = _soak()
     old = os.environ.get(home.ENV)
     tmp = tempfile.mkdtemp(prefix="pack-estop-")
     os.environ[home.ENV] = tmp

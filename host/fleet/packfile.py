@@ -39,7 +39,7 @@ def _robot_fields():
 def parse_address(text, default_port, ipv4_only=False):
     """'host' or 'host:port' -> (host, port); host an IPv4 address (four numbers 0..255) or a
     hostname (ipv4_only: an address); raises ValueError."""
-    from host.packconfig import host_problem  # noqa: PLC0415
+    from host.args import host_problem  # noqa: PLC0415
     if type(text) is not str or not text.strip():
         raise ValueError("must be 'host' or 'host:port', got %r" % (text,))
     host, sep, port = text.strip().rpartition(":")

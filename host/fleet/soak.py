@@ -1,7 +1,7 @@
 """Soak benchmark of the robot firmware on the MicroPython unix port (CPython; host only, not
 for the board).
 
-    python firmware/soak.py [--iterations 100000] [--heap 110K] [--obs 3] [--controller trim]
+    python host/fleet/soak.py [--iterations 100000] [--heap 110K] [--obs 3] [--controller trim]
                             [--mpy]
 
 Starts `micropython -X heapsize=110K firmware/main.py` (the robot's heap: docs/HEAP.md) with a lockstep unix config on
@@ -32,7 +32,7 @@ import sys
 import tempfile
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 

@@ -1,4 +1,4 @@
-"""NatNet client: talks to OptiTrack Motive (or sim_harness.fake_motive) over UDP.
+"""NatNet client: talks to OptiTrack Motive (or host.standin.fake_motive) over UDP.
 
 No threads; the caller drives it::
 
@@ -64,7 +64,7 @@ import socket
 import sys
 import time
 
-from . import natnet as nn
+from host import natnet as nn
 
 __all__ = ["NatNetClient", "NatNetClientError", "CLIENT_NATNET_VERSION",
            "DEFAULT_COMMAND_PORT", "DEFAULT_DATA_PORT", "DEFAULT_MULTICAST_GROUP"]

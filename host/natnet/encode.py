@@ -1,6 +1,6 @@
 """NatNet packet encoder: message objects -> bytes, for the server ("fake Motive") side.
 
-Mirror image of host/natnet_parse.py: ``parse_packet(encode_packet(m, v), v) == m``
+Mirror image of host/natnet/parse.py: ``parse_packet(encode_packet(m, v), v) == m``
 for every message whose floats are float32 values and whose fields fit
 version ``v`` (see natnet_types for what each version carries). Real Motive
 packets re-encode to the original bytes (except the uninitialised padding
@@ -11,7 +11,7 @@ written as zeros here).
 import functools
 import struct
 
-from .natnet_types import (
+from .types import (
     MAX_PAYLOAD, MESSAGE_NAMES, NAME_FIELD,
     AssetDescription, CameraDescription, ConnectRequest, DeviceDescription,
     Disconnect, DisconnectByTimeout, DiscoveryRequest, EchoRequest, EchoResponse,

@@ -1,4 +1,4 @@
-"""NatNet packet parser: bytes -> message objects (see host/natnet_types.py).
+"""NatNet packet parser: bytes -> message objects (see host/natnet/types.py).
 
 ``parse_packet(data, version)`` reads one UDP payload (the 4-byte ``<HH``
 message id / payload length header included). The frame and model-definition
@@ -36,7 +36,7 @@ Runs of plain numbers (markers) and of strings (marker names) are read in one ca
 
 import struct
 
-from .natnet_types import (
+from .types import (
     MESSAGE_NAMES, NAME_FIELD, NAT_CONNECT, NAT_DISCONNECT, NAT_DISCONNECTBYTIMEOUT,
     NAT_DISCOVERY, NAT_ECHOREQUEST, NAT_ECHORESPONSE, NAT_FRAMEOFDATA, NAT_KEEPALIVE,
     NAT_MESSAGESTRING, NAT_MODELDEF, NAT_REQUEST, NAT_REQUEST_FRAMEOFDATA,

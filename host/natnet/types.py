@@ -1,6 +1,6 @@
 """NatNet message ids, the error class, version handling and message classes.
 
-Part of the NatNet message layer (see ``host/natnet.py``, which re-exports all
+Part of the NatNet message layer (see ``host/natnet/__init__.py``, which re-exports all
 of this together with the parser and the encoders). Pure data: no sockets.
 
 Conventions

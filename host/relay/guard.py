@@ -1,6 +1,6 @@
 """What the relay checks before it believes a mocap frame, and before it signs a packet.
 
-    guard = RelayGuard(cfg)                      # host.relay.Relay makes one
+    guard = RelayGuard(cfg)                      # host.relay.relay.Relay makes one
     snap = guard.check(snap, now, relay)         # bad bodies come back as lost tracking
     guard.check_measurement(m)                   # ValueError naming the field: never signed
     guard.after_frame(relay, now)                # a stall: no measurement while frames arrive
@@ -230,7 +230,7 @@ class RelayGuard:
 
     # ---- stalls ----------------------------------------------------------------------------
     def after_frame(self, relay, now):
-        """After each frame the relay handled (host.relay.Relay.on_snapshot)."""
+        """After each frame the relay handled (host.relay.relay.Relay.on_snapshot)."""
         sent_total = 0
         sending = False
         for link in relay.links:

@@ -31,7 +31,7 @@ unchanged: use it when Motive's streaming "Up Axis" is set to Z (or for
 another system that is already Z up).
 
 Sources (``make_source(name, **options)``; ``register_source`` adds more):
-- ``natnet``: host.natnet_client against Motive or sim_harness.fake_motive.
+- ``natnet``: host.natnet.client against Motive or host.standin.fake_motive.
 - ``motioncapture``: the optional PyPI package ``motioncapture`` (the Python
   module of libmotioncapture: OptiTrack, Vicon, Qualisys, VRPN ...).
 """
@@ -41,7 +41,7 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-from . import natnet_client as _nc
+from host.natnet import client as _nc
 
 __all__ = ["RigidBody", "Snapshot", "MocapSource", "MocapError", "NatNetSource",
            "MotionCaptureSource", "to_pack_frame", "make_source", "register_source",
@@ -101,16 +101,16 @@ class MocapSource:
 
     def body_names(self):
         """The names of every body the system defines (tracked or not), or None if it does not
-        say: host.relay then names a configured body it does not stream."""
+        say: host.relay.relay then names a configured body it does not stream."""
         return None
 
     def news(self) -> list:
         """One-line warnings of what the source refused or dropped since the last call
-        (host.relay shows them on its status line); [] when there is nothing to say."""
+        (host.relay.relay shows them on its status line); [] when there is nothing to say."""
         return []
 
     def frames_received(self):
-        """Frames the source has received so far, handed over or not (host.relay tells a stall
+        """Frames the source has received so far, handed over or not (host.relay.relay tells a stall
         of its own from a silent mocap by it); None if the source does not count them."""
         return None
 
@@ -130,7 +130,7 @@ class MocapSource:
 
 # --- NatNet (OptiTrack Motive, fake Motive) ----------------------------------------------
 class NatNetSource(MocapSource):
-    """Motive over NatNet via host.natnet_client.
+    """Motive over NatNet via host.natnet.client.
 
     Options: ``server_ip``, ``up_axis`` ("y"), ``connect_timeout_s``, and any
     NatNetClient keyword (command_port, local_ip, multicast, multicast_group,
@@ -285,7 +285,7 @@ class MotionCaptureSource(MocapSource):
     ``frame_number`` counts frames here and ``time_s`` is the receive time.
     Its optitrack backend needs multicast streaming, and its connect blocks
     without a timeout while holding the GIL, so for optitrack the server is
-    first asked for NAT_SERVERINFO by host.natnet_client (``connect_timeout_s``).
+    first asked for NAT_SERVERINFO by host.natnet.client (``connect_timeout_s``).
     Its ``waitForNextFrame`` also blocks, so a daemon thread reads frames; it
     ends after close() once a frame arrives, after ``max_duration_s``, or
     with the process. libmotioncapture 1.1 handles NatNet 3.0 to 4.1; it
@@ -410,7 +410,7 @@ class MotionCaptureSource(MocapSource):
 
 # --- registry ---------------------------------------------------------------------------------
 def _replay_source(**options):
-    from .replay import ReplaySource  # a recorded session (MCAP), see host/replay.py
+    from .replay import ReplaySource  # a recorded session (MCAP), see host/relay/replay.py
     return ReplaySource(**options)
 
 
@@ -419,17 +419,11 @@ def _pcapng_source(**options):
     return PcapngSource(**options)
 
 
-def _sim_source(**options):
-    from sim_harness.sim_source import SimSource  # the simulator's bodies, no NatNet in between
-    return SimSource(**options)
-
-
 SOURCES = {
     "natnet": NatNetSource,
     "motioncapture": MotionCaptureSource,
     "replay": _replay_source,
     "pcapng": _pcapng_source,
-    "sim": _sim_source,
 }
 
 

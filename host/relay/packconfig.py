@@ -9,11 +9,11 @@ import dataclasses
 import math
 import os
 import pathlib
-import re
 import tomllib
 
 from shared_algo import params as algo_params
 from shared_algo.controller import CONTROLLERS, parameter_defaults
+from host.args import DOTTED, host_problem, is_multicast  # noqa: F401  (checks of addresses, shared)
 
 
 class PackConfigError(ValueError):
@@ -39,7 +39,7 @@ class PackConfig:
     sensor_range_m: float = 0.35
     goal: tuple | None = None        # goal of the load centre [m]; None: hold where it is
     route: str = "straight"          # "planned": head along a route round the obstacles too wide
-                                     # to pass under the load (host.route), replanned as they move
+                                     # to pass under the load (sim_harness.route), replanned as they move
     tilt_stop_deg: float = 15.0      # the pack stops beyond this tilt
     frame_timeout_ms: float = 100.0  # no mocap frame for this long: every robot stops
     min_mocap_hz: float = 60.0       # status warns below these rates
@@ -97,30 +97,6 @@ def default_key_file():
     $XDG_CONFIG_HOME/robotic-pack, else ~/.config/robotic-pack; host/fleet/home.py)."""
     from host.fleet import home  # noqa: PLC0415
     return home.home() / "key.hex"
-
-
-_DOTTED = re.compile(r"^[0-9.]+$")
-_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
-
-
-def host_problem(host):
-    """Why `host` is neither an IPv4 address (a dotted quad of 0..255) nor a hostname, or None."""
-    if not isinstance(host, str) or not host.strip():
-        return "expected an IPv4 address or a hostname, got %r" % (host,)
-    if _DOTTED.match(host):
-        parts = host.split(".")
-        if len(parts) != 4 or not all(p.isdigit() and len(p) <= 3 and int(p) <= 255 for p in parts):
-            return "%r is not an IPv4 address (four numbers 0..255)" % host
-        return None
-    name = host[:-1] if host.endswith(".") else host
-    if len(name) > 253 or not all(_LABEL.match(label) for label in name.split(".")):
-        return "%r is not an IPv4 address or a hostname (letters, digits, '-' and '.')" % host
-    return None
-
-
-def is_multicast(addr):
-    """A dotted quad in 224.0.0.0/4."""
-    return host_problem(addr) is None and _DOTTED.match(addr) is not None and 224 <= int(addr.split(".")[0]) <= 239
 
 
 def default_node_offsets(preset):
@@ -181,7 +157,7 @@ def parse(doc, path="<pack config>"):
         if not (isinstance(g, list) and len(g) == 2):
             raise PackConfigError("%s: pack.goal: expected [x, y] in metres, got %r" % (path, g))
         cfg.goal = (_num("%s: pack.goal[0]" % path, g[0]), _num("%s: pack.goal[1]" % path, g[1]))
-    from host.route import ROUTES
+    from sim_harness.route import ROUTES
     cfg.route = pk.get("route", cfg.route)
     if cfg.route not in ROUTES:
         raise PackConfigError("%s: pack.route: expected one of %s, got %r" % (path, ", ".join(ROUTES), cfg.route))
@@ -306,7 +282,7 @@ def _opt_host(where, v):
 
 
 def _opt_ipv4(where, v):
-    if host_problem(v) or not isinstance(v, str) or not _DOTTED.match(v):
+    if host_problem(v) or not isinstance(v, str) or not DOTTED.match(v):
         raise PackConfigError("%s: must be an IPv4 address (four numbers 0..255), got %r" % (where, v))
     return v
 
@@ -351,7 +327,7 @@ MOCAP_REQUIRED = {"replay": ("path",), "pcapng": ("path",)}
 def _mocap_section(mc, path):
     """[mocap] -> (source name, its options), every option checked: a typo or a bad value is one
     line naming mocap.<option>."""
-    from host.mocap import SOURCES  # noqa: PLC0415
+    from host.relay.mocap import SOURCES  # noqa: PLC0415
     if not isinstance(mc, dict):
         raise PackConfigError("%s: mocap: expected a [mocap] table" % path)
     mc = dict(mc)

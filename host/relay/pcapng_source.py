@@ -3,7 +3,7 @@
     src = PcapngSource("motive.pcapng", speed=1.0)     # a MocapSource like NatNetSource
     src.open(); snap = src.poll(0.01); src.body_names(); src.stats(); src.close()
 
-``open()`` reads the capture (host.pcapng) and picks what Motive sent: the server is the host
+``open()`` reads the capture (host.natnet.pcapng) and picks what Motive sent: the server is the host
 that sends NatNet frames (message id 7; ``server_ip`` picks one when several do), the data port
 the port its frames go to (``data_port`` overrides). The layout version is the server's
 NAT_SERVERINFO reply in the capture, anywhere in it; with none, ``natnet`` (e.g. "3.0") says.
@@ -16,7 +16,7 @@ the newest is returned, the others counted ``superseded``, as a live source does
 frame: what was captured before it (the connect, the model definitions) is played at once.
 Bodies are named by the capture's first model definitions from the first frame on (a live
 client has them from its connect), then by each later one as it is played; ``id<N>`` for a body
-they do not define (as NatNetSource names them). ``finished`` turns True after the last frame; host.relay.run then ends.
+they do not define (as NatNetSource names them). ``finished`` turns True after the last frame; host.relay.relay.run then ends.
 
 Bad input is one line naming the file (MocapError): unreadable, not pcapng (a classic pcap file
 is told how to convert), no NatNet frames, no version. A capture cut short is played up to the
@@ -30,8 +30,8 @@ import time
 from collections import Counter
 
 from host import natnet as nn
-from host.mocap import MocapError, MocapSource, RigidBody, Snapshot, _check_up_axis, to_pack_frame
-from host.pcapng import PcapngError, iter_udp
+from host.relay.mocap import MocapError, MocapSource, RigidBody, Snapshot, _check_up_axis, to_pack_frame
+from host.natnet.pcapng import PcapngError, iter_udp
 
 __all__ = ["PcapngSource", "read_capture"]
 

@@ -3,7 +3,7 @@
     rec = Recorder("session.mcap", config=cfg)    # cfg: the PackConfig (its key never goes in)
     relay = Relay(cfg, key, sock=sock, recorder=rec)
     rec.attach(relay)                              # handled_s: the relay's own time of each frame
-    host.relay.run(relay, source)                  # calls rec.mocap / packet / telemetry, and
+    host.relay.relay.run(relay, source)                  # calls rec.mocap / packet / telemetry, and
     rec.close()                                    # rec.flush() after each frame, rec.status()
 
 Channels, one per topic, every message JSON (message encoding "json") with a JSON Schema
@@ -24,7 +24,7 @@ timeline), taken from a monotonic clock anchored once at the start so it never s
     /relay/status     the relay's status dict (rates, latency, tilt, stops, warnings)
 
 A metadata record "pack" holds the pack config the session ran with, without the key file
-(the key itself is never given to the recorder). host.replay reads these files back.
+(the key itself is never given to the recorder). host.relay.replay reads these files back.
 
 The file is owner-only (mode 0600) from the moment it is created, as the pack key is: it holds
 every signed datagram whole, and a capture must not be anyone's to replay.
@@ -52,7 +52,7 @@ CHUNK_SIZE = 256 * 1024  # bytes of messages per chunk: each chunk is compressed
 MAX_PENDING = 4096  # calls kept before a flush is forced (when nobody calls flush())
 _MOCAP, _PACKET, _TELEMETRY, _STATUS = range(4)
 PROFILE = ""  # no MCAP profile: plain JSON channels
-LIBRARY = "robotic-pack host.recording"
+LIBRARY = "robotic-pack host.relay.recording"
 
 
 class RecordingError(Exception):
@@ -155,7 +155,7 @@ ROBOT_TELEMETRY = {
 
 RELAY_STATUS = {
     "title": "robotic_pack.RelayStatus",
-    "description": "The relay's status (host.relay.Relay.status)",
+    "description": "The relay's status (host.relay.relay.Relay.status)",
     "type": "object",
     "properties": {
         "mocap_hz": _num("mocap frames per second"),
@@ -184,7 +184,7 @@ SCHEMAS = {t: s["title"] for t, s in TOPICS.items()}
 
 # ---- records (plain dicts) -------------------------------------------------------------------
 def snapshot_record(snap, seq, handled_s=None):
-    """A host.mocap.Snapshot -> the /mocap/frame message dict."""
+    """A host.relay.mocap.Snapshot -> the /mocap/frame message dict."""
     bodies = []
     for b in snap.bodies.values():
         p, q = b.position, b.quaternion
@@ -464,7 +464,7 @@ class Recorder:
             self.flush()
 
     def flush(self):
-        """Encode and write what the relay handed over since the last flush. host.relay.run
+        """Encode and write what the relay handed over since the last flush. host.relay.relay.run
         calls it after each frame's packets are out, so encoding stays off the latency path."""
         pending, self._pending = self._pending, []
         for item in pending:

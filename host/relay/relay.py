@@ -4,7 +4,7 @@ mode (the paper's lab setup) the relay runs six independent shared_algo controll
 only its own robot's measurement, and sends velocity commands instead.
 
 With `route = "planned"` the goal each robot is told is a point along a route round the
-obstacles too wide to pass under the load (host.route), planned at the first tracked frame and
+obstacles too wide to pass under the load (sim_harness.route), planned at the first tracked frame and
 again when a tracked obstacle moves; when no way round is left the pack is stopped.
 
 Safety: a robot whose rigid body loses tracking gets a stop; when the load loses tracking, when
@@ -12,7 +12,7 @@ frames stop for frame_timeout_ms, or when the load tilts past tilt_stop_deg, eve
 stop (robots also halt by themselves after their own 250 ms without a valid packet). Stops are
 latched in the robots until `pack start`. A pose out of the room, not a unit quaternion, or a jump
 no body makes counts as lost tracking, a value a packet cannot carry is never signed, and a stall
-is a warning (host/relay_guard.py); the telemetry drain is bounded (DRAIN_MAX, DRAIN_MAX_S).
+is a warning (host/relay/guard.py); the telemetry drain is bounded (DRAIN_MAX, DRAIN_MAX_S).
 """
 
 import collections
@@ -23,8 +23,8 @@ import socket
 import struct
 import time
 
-from host.relay_guard import RelayGuard
-from host.route import Route, RouteError
+from host.relay.guard import RelayGuard
+from sim_harness.route import Route, RouteError
 from shared_algo import wire
 from shared_algo.controller import make_controller
 from shared_algo.params import N_AGENTS, geometry
@@ -39,7 +39,7 @@ REPLAN_MOVE_M = 0.05  # ... when a tracked obstacle has moved this far, come or 
 MAX_WARNINGS = 200     # the relay's warning log (Relay.warnings) keeps at most this many lines
 DRAIN_MAX = 64         # telemetry read per drain() at most ...
 DRAIN_MAX_S = 0.002    # ... and for at most this long: a flood waits in the socket, frames go on
-_PLACEHOLDER = re.compile(r"^id\d+$")  # host.mocap's name of a body whose definition is not known yet
+_PLACEHOLDER = re.compile(r"^id\d+$")  # host.relay.mocap's name of a body whose definition is not known yet
 
 
 class AddressError(OSError):
@@ -104,7 +104,7 @@ class Relay:
         if cfg.goal is not None:
             self.state.goal_x, self.state.goal_y = cfg.goal
         self.goal_set = cfg.goal is not None
-        self.route = None  # host.route.Route while route = "planned"
+        self.route = None  # sim_harness.route.Route while route = "planned"
         self.route_at = None  # when it was planned [s, self.now()]
         self.route_discs = None  # the obstacles it was planned round
         self.plans = 0
@@ -124,7 +124,7 @@ class Relay:
         self._streamed_defined = False  # ... from its model definitions (else: the names seen so far)
         self._streamed_from = None
         self.missing = {}  # config field -> warning, for each configured body not streamed
-        self.guard = RelayGuard(cfg)  # input checks, stall watch (host/relay_guard.py)
+        self.guard = RelayGuard(cfg)  # input checks, stall watch (host/relay/guard.py)
 
     def _resolve(self, resolve, robot):
         try:

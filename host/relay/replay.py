@@ -1,4 +1,4 @@
-"""Replay of a recorded relay session (host.recording's MCAP files).
+"""Replay of a recorded relay session (host.relay.recording's MCAP files).
 
     src = ReplaySource("session.mcap", speed=1.0)     # a MocapSource like NatNetSource
     src.open(); snap = src.poll(0.01); src.close()
@@ -6,7 +6,7 @@
 ``ReplaySource`` yields the recorded Snapshots (/mocap/frame) in order: at the recorded pace
 times ``speed`` (frames that fall due together: the newest is returned and the others are
 counted ``superseded``, as a live source does), or, with ``speed=0``, as fast as they are
-asked for. ``finished`` turns True after the last frame; host.relay.run then ends.
+asked for. ``finished`` turns True after the last frame; host.relay.relay.run then ends.
 ``timebase``:
   "live" (default)  received_s is time.monotonic() when poll() returns the frame, and now() is
                     time.monotonic(): a relay runs on it as on a live source
@@ -47,7 +47,7 @@ import socket
 import sys
 import time
 
-from host.mocap import MocapError, MocapSource, RigidBody, Snapshot, register_source
+from host.relay.mocap import MocapError, MocapSource, RigidBody, Snapshot, register_source
 
 __all__ = ["ReplaySource", "ReplayError", "iter_frames", "read_packets", "recorded_config",
            "config_from_record", "PacketLog", "compare_packets", "replay_through_relay",
@@ -163,7 +163,7 @@ def _v(d, keys, default=0.0):
 
 
 def snapshot_of(rec, received_s=None):
-    """A /mocap/frame message dict -> host.mocap.Snapshot (received_s: override)."""
+    """A /mocap/frame message dict -> host.relay.mocap.Snapshot (received_s: override)."""
     bodies = {}
     for b in rec.get("bodies", ()):
         name = b["name"]
@@ -205,8 +205,8 @@ def recorded_config(path):
 
 
 def config_from_record(d):
-    """A host.packconfig.PackConfig from recorded_config()'s dict (key_file left empty)."""
-    from host import packconfig  # noqa: PLC0415
+    """A host.relay.packconfig.PackConfig from recorded_config()'s dict (key_file left empty)."""
+    from host.relay import packconfig  # noqa: PLC0415
     known = {f.name for f in dataclasses.fields(packconfig.PackConfig)}
     d = {k: v for k, v in d.items() if k in known}
     d["robots"] = [packconfig.Robot(**r) for r in d.get("robots", ())]
@@ -377,7 +377,7 @@ register_source("replay", ReplaySource)
 
 # ---- through the relay ----------------------------------------------------------------------
 class PacketLog:
-    """A recorder (host.relay's interface) that keeps each frame's packets as /relay/packet
+    """A recorder (host.relay.relay's interface) that keeps each frame's packets as /relay/packet
     dicts in memory, grouped by frame as in a recording; `also` receives every call too."""
 
     def __init__(self, also=None):
@@ -391,7 +391,7 @@ class PacketLog:
             self.also.mocap(snap)
 
     def packet(self, robot_id, data):
-        from host.recording import packet_record  # noqa: PLC0415
+        from host.relay.recording import packet_record  # noqa: PLC0415
         self.groups.setdefault(self.frames, []).append(packet_record(robot_id, data, self.frames))
         if self.also is not None:
             self.also.packet(robot_id, data)
@@ -443,7 +443,7 @@ def compare_packets(recorded, replayed, max_examples=5):
 
 
 def _config_diff(cfg, path):
-    from host.recording import config_record  # noqa: PLC0415
+    from host.relay.recording import config_record  # noqa: PLC0415
     rec = recorded_config(path)
     if rec is None:
         return None
@@ -474,7 +474,7 @@ def replay_through_relay(path, cfg, key, speed=0.0, sock=None, recorder=None, pr
     recorder: also record the replayed session there. A recording cut short is compared over the
     frames it holds but its last (whose packets may lie past the cut): summary "truncated",
     "compared_frames"."""
-    from host import relay as rl  # noqa: PLC0415
+    from host.relay import relay as rl  # noqa: PLC0415
     info = {}
     recorded = read_packets(path, info)  # first: a corrupt file is an error before anything runs
     mode = recorded_mode(path, recorded)
@@ -540,10 +540,10 @@ def _settle(ts, tilts, bound):
 def replay_through_sim(path, cfg=None, every_s=1.0):
     """Re-simulate from the recording's first fully tracked frame and compare (see the module
     docstring). Returns (summary dict, rows: one per frame compared)."""
-    from host import relay as rl  # noqa: PLC0415
+    from host.relay import relay as rl  # noqa: PLC0415
     from shared_algo.params import N_AGENTS  # noqa: PLC0415
     from sim_harness import runner, scenario  # noqa: PLC0415
-    from sim_harness.kinematics import Pack, all_branches  # noqa: PLC0415
+    from sim_harness.worlds.kinematics import Pack, all_branches  # noqa: PLC0415
     from sim_harness.metrics import TILT_BOUND_DEG  # noqa: PLC0415
     from sim_harness.placement import Start  # noqa: PLC0415
     if cfg is None:
@@ -651,9 +651,9 @@ def _check_out_path(flag, path):
 
 
 def do_replay(args):
-    from host import packconfig  # noqa: PLC0415
-    from host.cli import PackError  # noqa: PLC0415
-    from host.recording import Recorder, RecordingError  # noqa: PLC0415
+    from host.relay import packconfig  # noqa: PLC0415
+    from host.args import PackError  # noqa: PLC0415
+    from host.relay.recording import Recorder, RecordingError  # noqa: PLC0415
     if args.speed < 0 or not math.isfinite(args.speed):
         raise PackError("--speed must be >= 0 (0: as fast as possible), got %g" % args.speed)
     if not (args.every_s > 0 and math.isfinite(args.every_s)):

@@ -453,14 +453,14 @@ def _port(text):
 
 
 def _ipv4(text):
-    from host.packconfig import host_problem  # noqa: PLC0415
+    from host.args import host_problem  # noqa: PLC0415
     if host_problem(text) or not all(c.isdigit() or c == "." for c in text):
         raise ValueError("must be an IPv4 address (four numbers 0..255)")
     return text
 
 
 def _multicast(text):
-    from host.packconfig import is_multicast  # noqa: PLC0415
+    from host.args import is_multicast  # noqa: PLC0415
     if not (isinstance(text, str) and is_multicast(text)):
         raise ValueError("must be a multicast IPv4 address (224.0.0.0 to 239.255.255.255)")
     return text

@@ -50,13 +50,11 @@ from shared_algo import omni, wire, wire_fmt
 from shared_algo.controller import make_controller, params_for
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, sense
+from host.fleet.soak import FirmwareProcess, find_micropython
 from sim_harness.metrics import Metrics
 from sim_harness.placement import start_configuration
 from sim_harness.runner import Trace, plan_route, sync_state, world_state
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "firmware"))
-from soak import FirmwareProcess, find_micropython  # noqa: E402
 
 CLOCKS = ("lockstep", "realtime")
 MODES = ("onboard", "offboard")
@@ -634,10 +632,10 @@ def _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick):
 def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps):
     # sim -> fake Motive (NatNet 4.1, unicast) -> NatNetSource -> Relay -> UDP -> robots ->
     # telemetry -> relay socket -> wheel speeds -> sim
-    from host.mocap import MocapError, NatNetSource
-    from host.relay import Relay
-    from sim_harness import motive_world
-    from sim_harness.fake_motive import FakeMotive
+    from host.relay.mocap import MocapError, NatNetSource
+    from host.relay.relay import Relay
+    from host.standin import motive_world
+    from host.standin.fake_motive import FakeMotive
     try:
         cfg = motive_world.relay_config(sc, [r.port for r in ses.robots], mode=mode, goal=goal)
     except ValueError as e:

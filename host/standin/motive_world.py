@@ -1,17 +1,17 @@
 """The simulator's world as OptiTrack Motive would stream it: one rigid body per agent
 (`robot0`..`robot5`), one per load corner (`corner0`..`corner2`, nodes 0..2) and one per disc
 obstacle (`obstacle0`..), in Motive's axes (Y up); and the pack config a relay reads them with.
-sim_harness.fake_motive serves these bodies over real NatNet."""
+host.standin.fake_motive serves these bodies over real NatNet."""
 
 import math
 
-from host.packconfig import PackConfig, Robot
+from host.relay.packconfig import PackConfig, Robot
 
 AGENT_BODY_Z = 0.05  # height of an agent's marker set above the floor [m]
 
 
 def to_motive(x, y, z):
-    """Pack axes (Z up) -> Motive's default axes (Y up): the inverse of host.mocap's conversion."""
+    """Pack axes (Z up) -> Motive's default axes (Y up): the inverse of host.relay.mocap's conversion."""
     return (x, z, -y)
 
 
@@ -34,7 +34,7 @@ def bodies(sc, ax, ay, headings, nodes):
 
 
 def pack_bodies(sc, pack, headings):
-    """bodies() of a sim_harness.kinematics.Pack."""
+    """bodies() of a sim_harness.worlds.kinematics.Pack."""
     return bodies(sc, pack.ax, pack.ay, headings, [(pack.nx[j], pack.ny[j], pack.nz[j]) for j in range(3)])
 
 

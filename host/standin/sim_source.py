@@ -1,4 +1,5 @@
-"""The simulator as a mocap source (host.mocap's `sim`): a scenario is simulated once and its
+"""The simulator as a mocap source, `sim` (registered with host.relay.mocap when this module is
+imported, as host/cli.py does): a scenario is simulated once and its
 bodies (robot0..5, corner0..2, obstacle<k>, pack axes) are handed out as Snapshots at the
 scenario's rate, in real time times `speed` (0: as fast as polled). For running the relay, or
 any tool built on a MocapSource, without a motion-capture system or NatNet in between."""
@@ -6,8 +7,9 @@ any tool built on a MocapSource, without a motion-capture system or NatNet in be
 import math
 import time
 
-from host.mocap import MocapSource, RigidBody, Snapshot
-from sim_harness import motive_world, runner
+from host.relay.mocap import MocapSource, RigidBody, Snapshot, register_source
+from host.standin import motive_world
+from sim_harness import runner
 from sim_harness.scenario import load
 
 
@@ -73,3 +75,6 @@ class SimSource(MocapSource):
 
     def stats(self):
         return {"frames": self.k, "finished": self.finished, "scenario": self.sc.name}
+
+
+register_source("sim", SimSource)

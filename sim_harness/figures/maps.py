@@ -1,4 +1,4 @@
-"""Lift-direction maps of the paper's Figs. 5 to 7, with the fast kinematics (sim_harness.kinematics).
+"""Lift-direction maps of the paper's Figs. 5 to 7, with the fast kinematics (sim_harness.worlds.kinematics).
 
 A map asks, for one agent (the *mover*) and one agent placed around a circle (the *placed* agent,
 often the mover itself): with every other agent fixed, put the placed agent at angle a on its
@@ -25,9 +25,9 @@ import random
 import numpy as np
 
 from shared_algo.params import N_AGENTS, node_of, side_of
-from sim_harness import cspace
-from sim_harness.fig_theory import save_png
-from sim_harness.kinematics import Pack
+from sim_harness.worlds import cspace
+from sim_harness.figures.theory import save_png
+from sim_harness.worlds.kinematics import Pack
 
 STEP_M = 0.002       # the inward test step [m]
 N_ANGLES = 72        # positions around the circle (every 5 degrees)

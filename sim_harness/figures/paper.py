@@ -28,12 +28,12 @@ DPI = 100
 
 
 def _maps_numbers(maps, node=None):
-    from sim_harness import fig_maps
+    from sim_harness.figures import maps as fig_maps
     return [fig_maps.summary(m, node) for m in maps]
 
 
 def make_fig3(out):
-    from sim_harness import fig_theory
+    from sim_harness.figures import theory as fig_theory
     n = {p: fig_theory.fig3_numbers(geometry(p)) for p in PRESETS}
     fig_theory.fig3_figure(geometry("paper-sim"), n["paper-sim"], out / "fig3_singular.png", DPI)
     return {p: {"nominal": v["nominal"],
@@ -43,14 +43,14 @@ def make_fig3(out):
 
 
 def make_sec3b(out):
-    from sim_harness import fig_theory
+    from sim_harness.figures import theory as fig_theory
     n = {p: fig_theory.section_3b_numbers(geometry(p)) for p in PRESETS}
     fig_theory.section_3b_figure(geometry("paper-sim"), n["paper-sim"], out / "sec3b_velocity.png", DPI)
     return n
 
 
 def make_fig5(out):
-    from sim_harness import fig_maps
+    from sim_harness.figures import maps as fig_maps
     res, num = [], {}
     for p in PRESETS:
         g = geometry(p)
@@ -62,7 +62,7 @@ def make_fig5(out):
 
 
 def make_fig6(out):
-    from sim_harness import fig_maps
+    from sim_harness.figures import maps as fig_maps
     res, num = [], {}
     for p in PRESETS:
         g = geometry(p)
@@ -75,7 +75,7 @@ def make_fig6(out):
 
 
 def make_fig7(out):
-    from sim_harness import fig_maps
+    from sim_harness.figures import maps as fig_maps
     res, num = [], {}
     for p in PRESETS:
         g = geometry(p)
@@ -95,14 +95,15 @@ def make_fig7(out):
 
 
 def make_bound(out):
-    from sim_harness import fig_theory
+    from sim_harness.figures import theory as fig_theory
     n = fig_theory.bound_numbers(geometry("paper-sim"))
     fig_theory.bound_figure(n, out / "sec4b_error_bound.png", DPI)
     return n
 
 
 def make_fig8(out, scenario="obstacle-course"):
-    from sim_harness import fig_theory, plots, runner
+    from sim_harness.figures import plots, theory as fig_theory
+    from sim_harness import runner
     from sim_harness.scenario import load
     sc = load(scenario)
     run = runner.run(sc)
@@ -115,7 +116,9 @@ def make_fig8(out, scenario="obstacle-course"):
 def make_fig9(out, trials, seed, workers=None, progress=False):
     import matplotlib.pyplot as plt
 
-    from sim_harness import fig_theory, montecarlo, runner
+    from sim_harness.figures import theory as fig_theory
+    from sim_harness.studies import montecarlo
+    from sim_harness import runner
     from sim_harness.metrics import TILT_BOUND_DEG
     names = runner.controller_names()
     num, data = {}, {}
@@ -172,32 +175,6 @@ def generate(out, trials=200, seed=1, workers=None, only=None, progress=False, l
             log("%-6s %5.1f s" % (name, numbers["wall_s"][name]))
     (out / "figures.json").write_text(json.dumps(numbers, indent=1, default=float) + "\n")
     return numbers
-
-
-def add_figures(p):
-    p.add_argument("--out", default="out/figures", help="folder for the PNGs and figures.json")
-    p.add_argument("--trials", type=int, default=200, help="Monte-Carlo trials per controller (Fig. 9)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the Fig. 9 studies")
-    p.add_argument("--workers", type=int, default=0, help="processes for Fig. 9 (default: one per core)")
-    p.add_argument("--only", action="append", choices=FIGURES, help="just this figure (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-
-
-def do_figures(args):
-    from host.cli import PackError
-    if args.trials < 1 or args.workers < 0:
-        raise PackError("--trials must be at least 1 and --workers at least 0")
-    log = None if args.quiet else print
-    try:
-        n = generate(args.out, trials=args.trials, seed=args.seed, workers=args.workers or None,
-                     only=args.only, progress=not args.quiet, log=log)
-    except OSError as e:
-        raise PackError("%s: cannot write (%s)" % (e.filename or args.out, e.strerror or e)) from None
-    if log:
-        for line in headline(n):
-            print(line)
-        print("wrote %s" % (pathlib.Path(args.out) / "figures.json"))
-    return 0
 
 
 def headline(n):

@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from shared_algo.params import N_AGENTS, node_of, side_of
-from sim_harness import cspace
-from sim_harness.kinematics import Pack
+from sim_harness.worlds import cspace
+from sim_harness.worlds.kinematics import Pack
 
 # Section IV.B: "b = 0.3, dv_b = 0.01, v_b = 0.21" with l = 0.3 (paper-sim); the paper: ~2.6 deg
 PAPER_BOUND = {"b": 0.3, "dv_b": 0.01, "v_b": 0.21, "l": 0.3, "paper_deg": 2.6}

@@ -1,13 +1,10 @@
-"""`pack bench`: simulator steps per second, the Monte-Carlo wall time, and (from
-tools/bench_micropython.py) the controller's time and allocation per step on MicroPython."""
+"""The simulator's half of `pack bench`: closed-loop steps per second and the Monte-Carlo wall
+time (the controller on MicroPython is host/fleet/bench_micropython.py's half)."""
 
-import importlib.util
-import pathlib
 import time
 
-from sim_harness import montecarlo, runner
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from sim_harness import runner
+from sim_harness.studies import montecarlo
 
 
 def steps_per_second(trials=20, seed=1):
@@ -21,7 +18,7 @@ def steps_per_second(trials=20, seed=1):
     return trials * steps / wall
 
 
-def main(trials=1000, workers=None, micropython=True):
+def main(trials=1000, workers=None):
     sps = steps_per_second()
     print("closed loop, one process: %.0f steps/s (%.1f us/step)" % (sps, 1e6 / sps))
     sc = montecarlo.study_scenario()
@@ -29,10 +26,4 @@ def main(trials=1000, workers=None, micropython=True):
     print("montecarlo: %d trials of %.0f s at %.0f Hz on %d workers: %.1f s wall (%.0f steps/s), "
           "success %.1f%%" % (trials, sc.duration_s, sc.rate_hz, rep["workers"], rep["wall_s"],
                               rep["steps_per_s"], 100 * rep["success_rate"]))
-    if micropython:
-        path = ROOT / "tools" / "bench_micropython.py"
-        spec = importlib.util.spec_from_file_location("bench_micropython", path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        mod.main([])
     return rep

@@ -23,7 +23,8 @@ import statistics
 import time
 
 from shared_algo.params import side_of
-from sim_harness import montecarlo, parallel, runner
+from sim_harness.studies import montecarlo, parallel
+from sim_harness import runner
 from sim_harness.metrics import TILT_BOUND_DEG
 from sim_harness.placement import PLACEMENTS
 

@@ -24,7 +24,7 @@ direction, time limit 1.5 * distance / k3 + 10 s. No obstacle within CLEAR_M of 
 footprint or the goal footprint (the disc around the centre holding every agent's footprint:
 the start's, and at least the level pack's).
 
-Every run is told its goal along a planned route by default (route "planned", host.route: a
+Every run is told its goal along a planned route by default (route "planned", sim_harness.route: a
 route for the load centre round the obstacles too wide to pass under the load, the goal each
 robot hears moved along it; nothing else changes). `--route straight` tells the robots the goal
 itself, the paper's potential fields alone, whose local minimum a wide obstacle with the goal
@@ -48,7 +48,6 @@ those sit against the compression-rule barrier ("pinned"), and which nodes have 
 down (below half the desired height) by the agents that kept going.
 """
 
-import argparse
 import dataclasses
 import math
 import os
@@ -56,10 +55,11 @@ import random
 import statistics
 import time
 
-from host.route import ROUTES, level_footprint_radius, straddle_gap
+from sim_harness.route import level_footprint_radius, straddle_gap
 from shared_algo.params import N_AGENTS, geometry, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
-from sim_harness import montecarlo, parallel, runner
+from sim_harness.studies import montecarlo, parallel
+from sim_harness import runner
 from sim_harness.placement import PlacementError, start_configuration
 from sim_harness.scenario import Scenario
 
@@ -458,7 +458,7 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
     """Every controller on courses 0..n-1; returns the report dict (per-run rows included).
     Deterministic on any worker count (each run depends only on its course and controller).
     limit_s caps every course's time limit (quick looks: what needs longer fails on time).
-    route: "planned" (the robots head along host.route's route round obstacles too wide to
+    route: "planned" (the robots head along sim_harness.route's route round obstacles too wide to
     pass under the load) or "straight" (the goal itself: the paper's fields alone). params:
     controller parameters over the defaults, as a scenario's [controller] table."""
     workers = workers or os.cpu_count() or 1
@@ -539,66 +539,11 @@ def table(rep):
 
 
 # ---- the command (pack courses) ----------------------------------------------------------
-def _controller_names():
+def controller_names():
     """The controllers a course can run: the robots' (the host-only oracles have no goal or
     obstacle terms)."""
     from shared_algo.controller import CONTROLLERS
     return sorted(CONTROLLERS)
-
-
-def add_courses(p):
-    p.add_argument("--controllers", default="toggle",
-                   help="comma-separated controller names (default: toggle; known: %s)"
-                   % ", ".join(_controller_names()))
-    from host.cli import SEED, TRIALS, WORKERS, add_param_flag
-    p.add_argument("--courses", type=TRIALS, default=20, help="number of courses (default: 20)")
-    p.add_argument("--seed", type=SEED, default=1)
-    p.add_argument("--workers", type=WORKERS, default=0, help="processes (default: one per core)")
-    p.add_argument("--json", default="out/courses.json", help="the report (default: out/courses.json)")
-    p.add_argument("--export", metavar="DIR", help="also write every course as a scenario TOML here "
-                   "(for pack sim --scenario DIR/course-NN-family.toml)")
-    p.add_argument("--limit-s", type=float, help="cap every course's time limit [s] (a quick look; "
-                   "runs that need longer fail on time)")
-    p.add_argument("--route", default="planned", choices=ROUTES,
-                   help="planned (default): the robots head along a route round the obstacles too wide to "
-                   "pass under the load; straight: at the goal itself (the paper's fields alone)")
-    add_param_flag(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def do_courses(args):
-    from host.cli import PackError, _write_json, out_dir, out_file, write_error
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    if not names:
-        raise PackError("--controllers: empty list")
-    known = _controller_names()
-    bad = [c for c in names if c not in known]
-    if bad and bad[0] in runner.controller_names():  # a host-only oracle
-        from sim_harness.oracle import LEVELS_ONLY
-        raise PackError("--controllers: %r %s: not for courses (courses run: %s)"
-                        % (bad[0], LEVELS_ONLY, ", ".join(known)))
-    if bad:
-        raise PackError("--controllers: unknown controller %r (known: %s)" % (bad[0], ", ".join(known)))
-    if args.limit_s is not None and not args.limit_s > 0:
-        raise PackError("--limit-s must be positive")
-    out_file(args.json)  # the output paths before the run: a bad one costs no time
-    d = out_dir(args.export) if args.export else None
-    params = dict(args.param)
-    rep = run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
-                        progress=not args.quiet, limit_s=args.limit_s, route=args.route, params=params)
-    _write_json(args.json, rep)
-    print(table(rep))
-    wrote = [args.json]
-    if d is not None:
-        try:
-            for c in generate(args.courses, args.seed, gains=params):
-                c.scenario.route = args.route
-                (d / (c.name + ".toml")).write_text(to_toml(c))
-        except OSError as e:
-            raise write_error(e, d) from None
-        wrote.append(str(d))
-    print("wrote %s" % ", ".join(wrote))
-    return 0
 
 
 def to_toml(course):
@@ -627,10 +572,3 @@ def to_toml(course):
     if sc.gains:
         out += ["[controller]"] + ["%s = %s" % (k, num(v)) for k, v in sorted(sc.gains.items())] + [""]
     return "\n".join(out)
-
-
-if __name__ == "__main__":
-    import sys
-    ap = argparse.ArgumentParser(prog="pack courses")
-    add_courses(ap)
-    sys.exit(do_courses(ap.parse_args()))

@@ -8,7 +8,8 @@ import os
 import statistics
 import time
 
-from sim_harness import parallel, runner
+from sim_harness.studies import parallel
+from sim_harness import runner
 from sim_harness.placement import PLACEMENTS
 from sim_harness.scenario import Scenario
 

@@ -1,7 +1,7 @@
 """The paper's full configuration-space formulation of the 6-PPSS pack (Section III), with numpy.
 
 Host only. Used for the singularity study (J1/J2 condition numbers, Fig. 3), for the Section III.B
-example, and as an independent cross-check of the fast solver in `sim_harness.kinematics`.
+example, and as an independent cross-check of the fast solver in `sim_harness.worlds.kinematics`.
 
 Conventions (world frame: x, y on the floor, z up; lengths in m, angles in rad)
 - Agent i (0..5) holds node j = i // 2 (`params.node_of`). Its rod's lower joint is at
