@@ -1,9 +1,11 @@
 """What the `pack` commands share: the error a command fails with (one line, exit status 1),
 the flag types (a bad value is a one-line usage error naming the flag) and the checks of
-output paths made before a long run. Imports only the standard library, shared_algo and
-sim_harness (inside the two flag types that need the registries)."""
+output paths made before a long run, the engine and results file of a study (--cluster,
+--resume). Imports only the standard library, shared_algo and sim_harness (inside the functions
+that need them)."""
 
 import argparse
+import contextlib
 import json
 import pathlib
 import re
@@ -79,6 +81,71 @@ def controller(name):
         raise argparse.ArgumentTypeError("unknown controller %r (known: %s)"
                                          % (name, ", ".join(controller_names())))
     return name
+
+
+# ---- a study's engine and results file: --cluster, --resume ---------------------------------
+def cluster_address(text):
+    """tcp://HOST:PORT (a running Dask scheduler) or local:N (a LocalCluster of N processes)."""
+    from sim_harness.studies.cluster import parse_address
+    try:
+        parse_address(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text.strip()
+
+
+def add_study_flags(p):
+    p.add_argument("--cluster", type=cluster_address, metavar="ADDRESS",
+                   help="run the trials on Dask: tcp://HOST:8786 (a running scheduler) or local:N (N worker "
+                   "processes here); default: the built-in pool (docs/CLUSTER.md)")
+    p.add_argument("--resume", metavar="FILE", help="a results file (JSON lines, written next to the report as "
+                   "the trials finish) of an interrupted run: its trials are not run again")
+
+
+def results_file(report):
+    """The results file next to a report: out/compare.json -> out/compare.trials.jsonl."""
+    report = pathlib.Path(report)
+    return report.with_name(report.stem + ".trials.jsonl")
+
+
+@contextlib.contextmanager
+def study_run(args, report):
+    """(engine, journal) of a study command: the Dask engine of --cluster (None: the built-in pool)
+    and the results file (--resume FILE, or the one next to `report`, started afresh). Their
+    failures are one-line PackErrors naming the flag."""
+    from sim_harness.studies import parallel
+    from sim_harness.studies.cluster import ClusterError, Dask
+    if args.cluster and getattr(args, "workers", 0):
+        raise PackError("--workers: not with --cluster (the cluster's workers run the trials)")
+    path = pathlib.Path(args.resume) if args.resume else results_file(report)
+    if not args.resume:
+        out_file(path)
+    try:
+        journal = parallel.Journal(path, resume=bool(args.resume))
+    except parallel.ResumeError as e:
+        raise PackError("--resume: %s" % e) from None
+    except OSError as e:
+        raise write_error(e, path) from None
+    engine = None
+    try:
+        if args.cluster:
+            engine = Dask(args.cluster)
+            try:
+                engine.__enter__()
+            except ClusterError as e:
+                raise PackError("--cluster %s: %s" % (args.cluster, e)) from None
+        try:
+            yield engine, journal
+        except ClusterError as e:
+            raise PackError("--cluster %s: %s; the finished trials are in %s (go on with --resume %s)"
+                            % (args.cluster, e, path, path)) from None
+        except KeyboardInterrupt:
+            raise PackError("interrupted; the finished trials are in %s (go on with --resume %s)"
+                            % (path, path)) from None
+    finally:
+        if engine is not None:
+            engine.close()
+        journal.close()
 
 
 # ---- output files: checked before a long run, so a bad path costs no time -----------------

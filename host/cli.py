@@ -10,9 +10,13 @@ import sys
 from host import fleet
 from sim_harness.route import ROUTES
 from host.args import (DURATION_S, RATE_HZ, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag,  # noqa: F401
-                       controller, integer, number, out_dir, out_file, param, write_error, write_json)
+                       add_study_flags, controller, integer, number, out_dir, out_file, param, study_run,
+                       write_error, write_json)
 from host.standin import sim_source  # noqa: F401  (registers the `sim` mocap source)
+from host.live.server import add_live_flag
+from sim_harness.failures import explain_all
 from host.studies_cli import add_compare, add_courses, add_figures, do_compare, do_courses, do_figures
+from host.studies_cli import add_world_flag
 
 
 class Parser(argparse.ArgumentParser):
@@ -57,13 +61,24 @@ def do_sim(args):
     files = [out / ("%s.csv" % sc.name), out / ("%s.png" % sc.name), out / ("%s.json" % sc.name)]
     if args.json:
         files.append(out_file(args.json))
+    if args.world != "kinematic" and getattr(args, "live", None):
+        raise PackError("--world %s: not with --live yet (issue 15)" % args.world)
+    live = _live(args, "sim", max_hz=0)  # every tick: the simulator's own time, no relay to spare
     try:
-        run = runner.run(sc, controller=args.controller)
+        if live is None:
+            run = runner.run(sc, controller=args.controller, world=args.world)
+        else:
+            from host.live import feeds
+            run = feeds.run_sim(sc, live, controller=args.controller, speed=args.live_speed, wait_s=args.live_wait_s)
     except (PlacementError, ValueError) as e:
         msg = str(e)  # a start drawn from a file already names it
         raise PackError(msg if msg.startswith(str(args.scenario)) else "%s: %s" % (where, msg)) from None
+    finally:
+        if live is not None:
+            live.close()
     summary = dict(scenario=sc.name, preset=sc.preset, controller=run.controllers[0].name,
                    params=dict(sc.gains), seed=sc.seed, duration_s=sc.duration_s, notes=run.start.notes, **run.metrics.summary())
+    summary["world"] = args.world
     summary["route"] = None if run.route is None else {
         "length_m": run.route.length_m, "round": run.route.routed, "path": run.route.path}
     summary["jacobian_condition"] = record.jacobian_conditions(run)
@@ -92,6 +107,27 @@ def add_sim(p):
                    "obstacles too wide to pass under the load")
     p.add_argument("--out", default="out", help="folder for the trajectory, figure and summary")
     p.add_argument("--json", help="also write the summary here")
+    p.add_argument("--world", choices=("kinematic", "mujoco"), default="kinematic",
+                   help="kinematic: the exact-constraint 6-PPSS model (default); mujoco: the same "
+                   "pack with mass, soft rods and force-limited drives in MuJoCo (the physics "
+                   "extra; docs/PHYSICS.md)")
+    add_live_flag(p)
+    p.add_argument("--live-speed", type=number(0.0, 1000.0), default=1.0,
+                   help="with --live: times real time (0: as fast as the simulator goes)")
+    p.add_argument("--live-wait-s", type=number(0.0, 3600.0), default=0.0,
+                   help="with --live: first wait up to this long for a Foxglove client to subscribe")
+
+
+def _live(args, what, **options):
+    """The live view of --live (host.live), or None; options go to host.live.server.LiveView."""
+    if getattr(args, "live", None) is None:
+        return None
+    from host.live.feeds import start
+    from host.live.server import LiveError
+    try:
+        return start(args.live, what, print_fn=lambda line: print(line, flush=True), **options)
+    except LiveError as e:
+        raise PackError(str(e)) from None
 
 
 # ---- scenarios ---------------------------------------------------------------------------
@@ -124,12 +160,14 @@ def do_montecarlo(args):
                                    controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
     sc.gains.update(args.param)
     try:
-        rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
-                                            progress=not args.quiet)
+        with study_run(args, args.json) as (engine, journal):
+            rep, results = montecarlo.run_study(sc, args.trials, args.seed, workers=args.workers or None,
+                                                progress=not args.quiet, engine=engine, journal=journal,
+                                                world=args.world)
     except PlacementError as e:
         raise PackError(str(e)) from None
     try:
-        plots.settle_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
+        plots.first_below_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
     except OSError as e:
         raise write_error(e, hist) from None
     rep["histogram"] = str(hist)
@@ -137,15 +175,20 @@ def do_montecarlo(args):
     write_json(args.json, rep)
     if args.trials_json:
         write_json(args.trials_json, results)
-    s = rep["settle_s"]
-    print("%d trials, %s, %s, %.0f deg tilt, %.0f s horizon: success %.1f%%, below 2 deg %.1f%%"
-          % (rep["trials"], rep["controller"], rep["preset"], rep["tilt_deg"], rep["horizon_s"],
+    s, stay = rep["first_below_s"], rep["stays_below_s"]
+    print("%d trials, %s, %s, %.0f deg tilt, %.0f s horizon, %s world: success %.1f%%, below 2 deg %.1f%%"
+          % (rep["trials"], rep["controller"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["world"],
              100 * rep["success_rate"], 100 * rep["below_2deg_rate"]))
     if s["n"]:
-        print("time to below 2 deg: median %.2f s, p95 %.2f s, max %.2f s" % (s["median"], s["p95"], s["max"]))
+        print("time to first below 2 deg: median %.2f s, p95 %.2f s, max %.2f s" % (s["median"], s["p95"], s["max"]))
+    if stay["n"]:
+        print("settled (stays below 2 deg) from: median %.2f s, p95 %.2f s, max %.2f s"
+              % (stay["median"], stay["p95"], stay["max"]))
     print("failures: %s; worst residual %.1e m; node jumps %d; wall %.1f s on %d workers (%.0f steps/s)"
           % (rep["failures"] or "none", rep["max_residual_m"], rep["node_jumps"], rep["wall_s"],
              rep["workers"], rep["steps_per_s"]))
+    for line in explain_all(rep["failures"] or ()):
+        print("  why: " + line)
     print("wrote %s" % ", ".join(map(str, wrote)))
     return 0
 
@@ -161,8 +204,10 @@ def add_montecarlo(p):
     p.add_argument("--controller", type=controller, default="toggle", help="controller name")
     add_param_flag(p)
     p.add_argument("--json", default="out/montecarlo.json", help="the report")
-    p.add_argument("--hist", help="settle-time histogram PNG (default: next to --json)")
+    p.add_argument("--hist", help="histogram PNG of the time to first get below 2 deg (default: next to --json)")
     p.add_argument("--trials-json", help="also write every trial's summary here")
+    add_world_flag(p)
+    add_study_flags(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -170,7 +215,7 @@ def add_montecarlo(p):
 def do_bench(args):
     from host.fleet import bench_micropython
     from sim_harness.studies import bench
-    bench.main(trials=args.trials, workers=args.workers or None)
+    bench.main(trials=args.trials, workers=args.workers or None, mujoco=not args.no_mujoco)
     if not args.no_micropython:
         bench_micropython.main([])
     return 0
@@ -180,6 +225,7 @@ def add_bench(p):
     p.add_argument("--trials", type=TRIALS, default=1000, help="trials of the Monte-Carlo timing")
     p.add_argument("--workers", type=WORKERS, default=0, help="processes (default 0: one per core)")
     p.add_argument("--no-micropython", action="store_true", help="skip the on-interpreter benchmark")
+    p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo world's speed (physics, closed loop)")
 
 
 # ---- hil ---------------------------------------------------------------------------------
@@ -220,6 +266,10 @@ def do_hil(args):
     if args.clock == "lockstep" and (args.loss or args.delay_ms or args.jitter_ms or robots or args.uplink):
         raise PackError("--loss, --delay-ms, --jitter-ms, --loss-robot, --delay-robot and --uplink "
                         "need --clock realtime (lockstep waits for every answer)")
+    live = _live(args, "hil", max_hz=0)
+    if live is not None:
+        from host.live.feeds import hil_tick
+        show = hil_tick(live, sc)
     import signal
 
     def ended(signum, frame):  # Ctrl-C, kill, a closed terminal: the run ends, every robot is killed
@@ -233,6 +283,8 @@ def do_hil(args):
     told = []
 
     def running(t, pack, ses):  # once the robots have taken their commands: the run is on
+        if live is not None:
+            show(t, pack, ses)
         if not told:
             told.append(t)
             print("pack: hil: %d robots running (%s, %s); Ctrl-C ends the run" % (
@@ -247,6 +299,8 @@ def do_hil(args):
     finally:
         for x, h in old_handlers.items():
             signal.signal(x, h)
+        if live is not None:
+            live.close()
     if args.compare:
         ref = runner.run(sc, horizon_s=args.duration_s)
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
@@ -257,8 +311,10 @@ def do_hil(args):
         summary["interpreter"].split(",")[0].split("=")[-1].strip("'"), world,
         "SUCCESS" if summary["success"] else "FAILED: " + ", ".join(summary["failures"])))
     print("  below 2 deg after %s; final tilt %.2f deg; goal error %.3f m" % (
-        "never" if summary["settle_s"] is None else "%.2f s" % summary["settle_s"],
+        "never" if summary["first_below_s"] is None else "%.2f s" % summary["first_below_s"],
         summary["final_tilt_deg"], summary["goal_error_m"]))
+    for line in explain_all(summary["failures"]):
+        print("  why: " + line)
     if summary["clock"] == "realtime":
         print("  real time: %.2f s wall for %.2f s simulated at %g Hz; %d late ticks, worst lag %.1f ms; "
               "telemetry %g Hz" % (summary["wall_s"], summary["horizon_s"], summary["rate_hz"],
@@ -318,7 +374,8 @@ def add_hil(p):
                    help="direct: sim state -> sensing in process; motive: sim -> fake Motive (NatNet 4.1) -> "
                         "the relay -> robots, as in the lab (lockstep only)")
     p.add_argument("--compare", action="store_true", help="also run the pure simulation and report the deviation")
-    p.add_argument("--json", default="out/hil.json")
+    add_live_flag(p)
+    p.add_argument("--json", default="out/hil.json", help="the run's summary (default: out/hil.json)")
 
 
 # ---- relay -------------------------------------------------------------------------------
@@ -327,6 +384,7 @@ def do_relay(args):
     from host.relay import mocap, packconfig, relay
     try:
         cfg = packconfig.load(args.config)
+        packconfig.check_provisioned(cfg)  # an old relay config against the provisioned pack file
         if args.offboard:
             cfg.mode = "offboard"
         key = cfg.key()
@@ -344,6 +402,14 @@ def do_relay(args):
         except RecordingError as e:
             sock.close()
             raise PackError(str(e)) from None
+    try:
+        live = _live(args, "relay")
+    except PackError:
+        sock.close()
+        raise
+    if live is not None:  # the live view stands where the recorder does, and passes it on
+        from host.live.feeds import RelayFeed
+        rec = RelayFeed(live, rec)
     try:
         r = relay.Relay(cfg, key, sock=sock, recorder=rec)
     except relay.AddressError as e:  # it names the file and the robot
@@ -368,8 +434,9 @@ def do_relay(args):
         except Exception as e:  # noqa: BLE001  (no network for mDNS: the relay still runs)
             print("relay: not advertised over mDNS: %s" % e)
     from host.fleet.home import key_id
-    print("relay: %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d, key id %s"
-          % (cfg.mode, cfg.controller, len(r.links), cfg.source, port, key_id(key)))
+    print("relay: %s (%s): %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d, key id %s"
+          % (cfg.path, getattr(cfg, "kind", "relay config"), cfg.mode, cfg.controller, len(r.links),
+             cfg.source, port, key_id(key)))
     import signal
     asked = []  # the signal that asked the relay to end
 
@@ -380,8 +447,12 @@ def do_relay(args):
 
     ends = [x for x in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if x is not None]
     old_handlers = {x: signal.signal(x, end) for x in ends}
+    from host.fleet import oplog
+    from host.relay.status import Reporter
+    report = Reporter(verbose=args.verbose, long_line=relay.status_line)
     try:
-        relay.run(r, source, duration_s=args.duration_s, stop=lambda: asked)
+        relay.run(r, source, duration_s=args.duration_s, stop=lambda: asked, report=report,
+                  operator=oplog.Tail())
     finally:
         for x, h in old_handlers.items():
             signal.signal(x, h)
@@ -393,24 +464,38 @@ def do_relay(args):
             from host.relay.recording import RecordingError
             try:
                 rec.close()
-                print("relay: recorded to %s" % args.record)
+                if args.record:
+                    print("relay: recorded to %s" % args.record)
             except RecordingError as e:
                 print("pack: relay: recording: %s" % e, file=sys.stderr)
-    print(relay.status_line(r.status()))
+        if live is not None:
+            live.close()
+    for line in report.lines(r.status()) + report.summary(args.record):
+        print(line)
     if asked:
         print("pack: relay: ended by %s; every robot was sent a stop" % asked[0], file=sys.stderr)
         return 130
     return 0
 
 
+def _rehearsal():
+    from host.standin import rehearsal
+    return rehearsal
+
+
 def add_relay(p):
-    p.add_argument("--config", required=True, help="the pack config (TOML)")
+    p.add_argument("--config", required=True,
+                   help="the pack file (its [[robot]], [relay] and [mocap] tables), or an old relay config")
     p.add_argument("--offboard", action="store_true", help="run the six controllers here, send velocities")
     p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--verbose", action="store_true",
+                   help="the long status line each second: every robot's rates and every warning, "
+                   "instead of a short line and each warning once when it starts and once when it clears")
     p.add_argument("--bind", default="0.0.0.0", help="local address for the robots' telemetry")
     p.add_argument("--no-advertise", action="store_true", help="do not advertise the relay over mDNS (DNS-SD)")
     p.add_argument("--record", metavar="FILE.mcap",
                    help="record the session (frames, packets, telemetry, status) for Foxglove and pack replay")
+    add_live_flag(p)
 
 
 # ---- replay ------------------------------------------------------------------------------
@@ -422,6 +507,17 @@ def do_replay(args):
 def add_replay(p):
     from host.relay import replay
     replay.add_replay(p)
+
+
+# ---- plot --------------------------------------------------------------------------------
+def do_plot(args):
+    from host.relay import plot
+    return plot.do_plot(args)
+
+
+def add_plot(p):
+    from host.relay import plot
+    plot.add_plot(p)
 
 
 # ---- fake-motive --------------------------------------------------------------------------
@@ -466,8 +562,11 @@ COMMANDS = {
     "montecarlo": (do_montecarlo, add_montecarlo, "the 1,000-trial re-balancing study of Sec. VI.A"),
     "hil": (do_hil, add_hil, "host-in-the-loop: six real firmware instances on MicroPython, lockstep"),
     "replay": (do_replay, add_replay, "feed a recorded session (MCAP) back through the relay or the simulator"),
+    "plot": (do_plot, add_plot, "one figure (PNG) and CSV of a recorded session: tilt, paths, robot states, events"),
     "fake-motive": (do_fake_motive, add_fake_motive, "serve a simulated scenario over NatNet, as Motive does"),
     "relay": (do_relay, add_relay, "the mocap relay: each robot gets only its own measurement"),
+    "rehearse": (lambda args: _rehearsal().do_rehearse(args), lambda p: _rehearsal().add_rehearse(p),
+                 "the lab day on one machine, closed loop: six stand-in boards, fake Motive, the relay"),
     "provision": fleet.COMMANDS["provision"],
     "flash": fleet.COMMANDS["flash"],
     "deploy": fleet.COMMANDS["deploy"],

@@ -6,9 +6,10 @@ its COMMANDS table."""
 import json
 import pathlib
 
-from host.args import (DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag, out_dir,
-                       out_file, write_error, write_json)
+from host.args import (DURATION_S, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag, add_study_flags,
+                       out_dir, out_file, study_run, write_error, write_json)
 from sim_harness import runner
+from sim_harness.failures import explain_all
 from sim_harness.figures import paper
 from sim_harness.route import ROUTES
 from sim_harness.studies import courses
@@ -60,13 +61,16 @@ def do_compare(args):
     path = out_file(args.json)  # before the run: a bad path costs no time
     if args.trials_json:
         out_file(args.trials_json)
+    plot = None if args.plot is None else out_file(args.plot or str(pathlib.Path(args.json).with_suffix(".png")))
     try:
-        rep = compare.run_compare(controllers, args.trials, noise_mm=noise, loss=loss,
-                                  placements=placements, seed=args.seed, workers=args.workers or None,
-                                  preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
-                                  push_cm=args.push_cm, push_at_s=args.push_at_s,
-                                  progress=not args.quiet, keep_trials=bool(args.trials_json),
-                                  params=dict(args.param))
+        with study_run(args, path) as (engine, journal):
+            rep = compare.run_compare(controllers, args.trials, noise_mm=noise, loss=loss,
+                                      placements=placements, seed=args.seed, workers=args.workers or None,
+                                      preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
+                                      push_cm=args.push_cm, push_at_s=args.push_at_s,
+                                      progress=not args.quiet, keep_trials=bool(args.trials_json),
+                                      params=dict(args.param), engine=engine, journal=journal,
+                                      world=args.world)
     except ValueError as e:
         raise PackError(str(e)) from None
     detail = rep.pop("trials_detail", None)
@@ -76,18 +80,27 @@ def do_compare(args):
             pathlib.Path(args.trials_json).write_text(json.dumps(detail, default=float) + "\n")
     except OSError as e:
         raise write_error(e, path) from None
-    print("%d trials per cell, seed %d, %s, %.0f deg tilt, %.0f s horizon; %.1f s wall on %d workers"
-          % (rep["trials"], rep["seed"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["wall_s"],
-             rep["workers"]))
-    print(compare.table(rep))
-    print("wrote %s%s" % (path, ", " + args.trials_json if detail is not None else ""))
+    print("%d trials per cell, seed %d, %s, %.0f deg tilt, %.0f s horizon, %s world; %.1f s wall on %d workers"
+          % (rep["trials"], rep["seed"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["world"],
+             rep["wall_s"], rep["workers"]))
+    print(compare.table(rep, wide=args.wide))
+    if plot is not None:
+        from sim_harness.figures import plots
+        try:
+            plots.compare_figure(rep, plot)
+        except OSError as e:
+            raise write_error(e, plot) from None
+    print("wrote %s%s%s" % (path, ", " + args.trials_json if detail is not None else "",
+                            ", %s" % plot if plot is not None else ""))
     return 0
 
 
 def add_compare(p):
     p.add_argument("--controllers", default="toggle,trim,oracle",
                    help="comma-separated controller names (default: toggle,trim,oracle)")
-    p.add_argument("--trials", type=TRIALS, default=1000, help="trials per cell (default 1000)")
+    p.add_argument("--trials", type=TRIALS, default=1000,
+                   help="trials PER CELL, a cell being one controller x noise x loss x placement (default "
+                   "1000; the defaults' 54 cells at 1000 trials run 54,000 trials)")
     p.add_argument("--noise-mm", default="0,1,2", help="height noise std values [mm] (default 0,1,2)")
     p.add_argument("--loss", default="0,0.1,0.3", help="packet loss probabilities (default 0,0.1,0.3)")
     p.add_argument("--placement", default="nominal,wide", help="start placements (default nominal,wide)")
@@ -101,9 +114,25 @@ def add_compare(p):
                    help="disturbance: push two agents this far mid-run (0: none; the lab test: 5)")
     p.add_argument("--push-at-s", type=float, default=5.0, help="when the push comes [s]")
     add_param_flag(p)
-    p.add_argument("--json", default="out/compare.json")
+    p.add_argument("--json", default="out/compare.json",
+                   help="the report, every cell's figures (default: out/compare.json)")
     p.add_argument("--trials-json", help="also write every trial's summary here")
+    p.add_argument("--wide", action="store_true",
+                   help="print every column (also the stays-below ratio, collisions, Fig. 10 violations, "
+                   "node error, travel); default: the times and the ratios to the oracle")
+    p.add_argument("--plot", nargs="?", const="", metavar="PNG",
+                   help="also draw the grid: median time against noise and loss per controller, the "
+                   "oracle's line in black (default PNG: next to --json)")
+    add_world_flag(p)
+    add_study_flags(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_world_flag(p):
+    """--world for the studies (pack montecarlo, compare, courses): runner.run's world."""
+    p.add_argument("--world", choices=runner.WORLDS, default="kinematic",
+                   help="kinematic (default): the 6-PPSS kinematics; mujoco: MuJoCo's physics of the pack "
+                   "(masses, force-limited drives; needs the physics extra), the same seeds")
 
 
 # ---- pack courses ---------------------------------------------------------------------------
@@ -123,6 +152,8 @@ def add_courses(p):
                    help="planned (default): the robots head along a route round the obstacles too wide to "
                    "pass under the load; straight: at the goal itself (the paper's fields alone)")
     add_param_flag(p)
+    add_world_flag(p)
+    add_study_flags(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -143,10 +174,15 @@ def do_courses(args):
     out_file(args.json)  # the output paths before the run: a bad one costs no time
     d = out_dir(args.export) if args.export else None
     params = dict(args.param)
-    rep = courses.run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
-                        progress=not args.quiet, limit_s=args.limit_s, route=args.route, params=params)
+    with study_run(args, args.json) as (engine, journal):
+        rep = courses.run_benchmark(names, args.courses, args.seed, workers=args.workers or None,
+                                    progress=not args.quiet, limit_s=args.limit_s, route=args.route,
+                                    params=params, engine=engine, journal=journal, world=args.world)
     write_json(args.json, rep)
+    print("%s world" % rep["world"])
     print(courses.table(rep))
+    for line in explain_all(f for r in rep["runs"] for f in r["reasons"]):
+        print("  why: " + line)
     wrote = [args.json]
     if d is not None:
         try:
@@ -167,6 +203,7 @@ def add_figures(p):
     p.add_argument("--seed", type=int, default=1, help="seed of the Fig. 9 studies")
     p.add_argument("--workers", type=int, default=0, help="processes for Fig. 9 (default: one per core)")
     p.add_argument("--only", action="append", choices=paper.FIGURES, help="just this figure (repeatable)")
+    add_study_flags(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -175,8 +212,10 @@ def do_figures(args):
         raise PackError("--trials must be at least 1 and --workers at least 0")
     log = None if args.quiet else print
     try:
-        n = paper.generate(args.out, trials=args.trials, seed=args.seed, workers=args.workers or None,
-                     only=args.only, progress=not args.quiet, log=log)
+        out_dir(args.out)
+        with study_run(args, pathlib.Path(args.out) / "fig9.json") as (engine, journal):
+            n = paper.generate(args.out, trials=args.trials, seed=args.seed, workers=args.workers or None,
+                               only=args.only, progress=not args.quiet, log=log, engine=engine, journal=journal)
     except OSError as e:
         raise PackError("%s: cannot write (%s)" % (e.filename or args.out, e.strerror or e)) from None
     if log:

@@ -165,6 +165,8 @@ class TrimController(ToggleController):
         self.g = (self.sxy + self.trim_prior_w * self.trim_prior) / (self.sxx + self.trim_prior_w)
 
     def step(self, m):
+        if self.traj is not None:  # a trajectory: own targets at m.t (shared_algo.trajectory.track)
+            self.track(self, m)
         z = m.node_z
         if self.started:
             self._learn(z, m.t)

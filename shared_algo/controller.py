@@ -5,7 +5,7 @@
 import gc
 import math
 
-from shared_algo.params import controller_params, declare_limits, side_of
+from shared_algo.params import controller_params, declare_limits, node_of, side_of
 
 
 class ToggleController:
@@ -21,11 +21,32 @@ class ToggleController:
     POSITIVE = ()  # own parameters that must be > 0 (Eq. 6's: params.POSITIVE)
     AT_MOST = {}   # own parameters with an upper bound: {name: largest value}
 
+    # step() follows set_trajectory's trajectory: a subclass whose own step does not call
+    # self.track(self, m) first sets this False (sim_harness refuses it a [[trajectory]])
+    FOLLOWS_TRAJECTORY = True
+
     def __init__(self, agent, params):
         self.agent = agent
         self.side = side_of(agent)  # which side of the Fig. 10 line this agent belongs on
+        self.traj = None  # a desired pose trajectory (set_trajectory), or None: hold node_z, level
+        self.still = True  # no turn wanted (always, without a trajectory)
+        self.tvx = self.tvy = 0.0  # the trajectory's share of the command [m/s] (trajectory.track)
         self.set_params(params)
         self.reset()
+
+    def set_trajectory(self, traj):
+        """Follow `traj` (a shared_algo.trajectory.Trajectory, the same for every agent), or
+        None to hold node_z level as before. With one, each step first derives this agent's
+        targets at the measurement's time from it and its own Measurement alone
+        (shared_algo.trajectory.track)."""
+        self.traj = traj
+        self.still = True
+        self.tvx = self.tvy = 0.0
+        if traj is not None:
+            from shared_algo import trajectory  # only robots that follow a trajectory load it
+            self.track = trajectory.track
+            self.pose = trajectory.Pose()
+            self.node = node_of(self.agent)
 
     def set_params(self, p):
         self.k1 = p["k1"]
@@ -51,6 +72,8 @@ class ToggleController:
         self.gvx = self.gvy = 0.0  # goal term of the last command [m/s]
 
     def step(self, m):
+        if self.traj is not None:
+            self.track(self, m)
         z = m.node_z
         err = self.node_z - z
         want = 0
@@ -84,13 +107,13 @@ class ToggleController:
         """The rest of Eq. 6 around a balancing velocity (bvx, bvy) [m/s]: the goal term, the
         stop band (want == 0: in the band), obstacle repulsion, the compression rule of Fig. 10
         and the speed limit. Shared by every controller built on this one. Leaves the goal
-        term's share of the result in self.gvx, self.gvy [m/s]."""
+        term's share of the result (with a trajectory's, trajectory.track) in self.gvx, self.gvy [m/s]."""
         # goal term k3 * v_goal_hat, slowed near the goal
         gx = m.goal_dx
         gy = m.goal_dy
         gd = math.sqrt(gx * gx + gy * gy)
         goal_reached = gd <= self.goal_tol
-        if want == 0 and goal_reached:  # stop band: level enough and there
+        if want == 0 and goal_reached and self.still:  # stop band: level enough and there
             self.at_rest = True
             self.gvx = self.gvy = 0.0
             return 0.0, 0.0
@@ -102,6 +125,9 @@ class ToggleController:
                 s *= gd / self.goal_slow
             vx = s * gx
             vy = s * gy
+        if self.traj is not None:  # the trajectory's rigid motion (trajectory.track), shared like the goal's
+            vx += self.tvx
+            vy += self.tvy
         self.gvx = vx
         self.gvy = vy
         vx += bvx

@@ -15,6 +15,7 @@ import math
 
 from shared_algo.params import N_AGENTS, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
+from sim_harness.worlds.statics import RodWatch
 
 TILT_BOUND_DEG = 2.0       # Section VI.A: "an angle under 2 degrees"
 RESIDUAL_BOUND_M = 1e-9    # worst constraint residual allowed after any step
@@ -22,6 +23,7 @@ FALL_TILT_DEG = 30.0       # beyond this the load is taken to have slid off
 STALL_WINDOW_S = 10.0      # stall detector: sliding window [s] ...
 STALL_PROGRESS_M = 0.05    # ... in which the best goal distance must improve by this much [m]
 CARRY_GRACE_S = 15.0       # carry tilt counts from the first time below the bound, at most this late [s]
+STATICS_HZ = 10.0          # rod forces and robot margins are solved at this rate (every k-th tick)
 
 
 def crossing(before, after, bound=TILT_BOUND_DEG):
@@ -65,8 +67,18 @@ class Metrics:
         self._window = collections.deque(maxlen=max(1, int(round(self.stall_window_s * sc.rate_hz))) + 1)
         self.carry_max_tilt_deg = 0.0  # largest tilt once levelled [deg]
         self.fault = None  # (failure, note): what ended the run early (runner: a controller fault)
+        self.residual_bound_m = RESIDUAL_BOUND_M
+        # rod forces, tipping and sliding (sim_harness.worlds.statics), at about STATICS_HZ
+        body = sc.body_params() if hasattr(sc, "body_params") else None
+        # the desired pose over time ([[trajectory]]): tracking errors (TrajectoryMetrics)
+        traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
+        self.tracking = None if traj is None else TrajectoryMetrics(traj)
+        self.rods = None if body is None else RodWatch(
+            geometry, body, stride=max(1, int(round(sc.rate_hz / STATICS_HZ))), dt=self.dt)
 
     def observe(self, t, tilt, pack, frac):
+        if self._last is None:  # a world with soft constraints (MuJoCo) says how soft
+            self.residual_bound_m = getattr(pack, "residual_bound_m", RESIDUAL_BOUND_M)
         if tilt < TILT_BOUND_DEG:
             if self.first_below_s is None:
                 self.first_below_s = t
@@ -139,6 +151,10 @@ class Metrics:
                 if d > 20.0 * agent_move + 1e-3:
                     self.node_jumps += 1
         self._prev = (ax[:], ay[:], nodes)
+        if self.rods is not None:
+            self.rods.observe(t, pack)
+        if self.tracking is not None:
+            self.tracking.observe(t, pack)
 
     def end_early(self, failure, note):
         """The run stops here with `failure` (a failures() name) and why, in words (`note`)."""
@@ -192,7 +208,7 @@ class Metrics:
             out.append("collision")
         if self.compression_violations or self.max_tilt_deg > FALL_TILT_DEG:
             out.append("load_would_fall")
-        if self.max_residual_m > RESIDUAL_BOUND_M:
+        if self.max_residual_m > self.residual_bound_m:
             out.append("constraint_violation")
         if self.node_jumps:
             out.append("branch_jump")
@@ -201,6 +217,11 @@ class Metrics:
         if self.has_goal and self.goal_error_m > self.goal_tol and self.fault is None:
             out.append("stalled" if self.stalled_since_s is not None else "goal_not_reached")
         return out
+
+    def physical_failures(self):
+        """"tipped" and/or "slid" when a robot's margin went negative (sim_harness.worlds.statics).
+        Reported beside failures(), not in it: success keeps its kinematic meaning."""
+        return self.rods.failures() if self.rods is not None else []
 
     def summary(self):
         """A JSON-ready dict of the run's figures."""
@@ -230,4 +251,101 @@ class Metrics:
             "first_stall_s": self.first_stall_s,
             "stalls": self.stalls,
             "failure_notes": [self.fault[1]] if self.fault is not None else [],
+            **(self.rods.summary() if self.rods is not None else {}),
+            **(self.tracking.summary() if self.tracking is not None else {}),
+            "physical_failures": self.physical_failures(),
+        }
+
+
+def physics_report(results):
+    """A study's rod-force and robot-margin figures from its per-trial summaries (those that have
+    them): the largest compression and tension of any rod [N], the trials with a rod in tension,
+    the smallest tipping [N m] and sliding [N] margins, and how many trials tipped or slid (a
+    robot's margin went negative; sim_harness.worlds.statics). None where no trial has figures."""
+    rows = [s for s in results if s.get("rod_max_compression_n") is not None]
+
+    def ext(key, f):
+        return f(s[key] for s in rows) if rows else None
+    return {
+        "rod_max_compression_n": ext("rod_max_compression_n", max),
+        "rod_max_tension_n": ext("rod_max_tension_n", max),
+        "rod_tension_trials": sum(1 for s in rows if s["rod_tension_s"] > 0.0),
+        "min_tip_margin_nm": ext("min_tip_margin_nm", min),
+        "min_slide_margin_n": ext("min_slide_margin_n", min),
+        "tipped_trials": sum(1 for s in rows if "tipped" in s["physical_failures"]),
+        "slid_trials": sum(1 for s in rows if "slid" in s["physical_failures"]),
+        "physical_failure_trials": sum(1 for s in rows if s["physical_failures"]),
+    }
+
+
+WAYPOINT_TILT_DEG = 2.0   # a waypoint's pose is reached within this orientation and yaw error ...
+WAYPOINT_HEIGHT_M = 0.01  # ... and this centre height error
+
+
+class TrajectoryMetrics:
+    """How well the load followed its desired pose (shared_algo.trajectory), tick by tick:
+    the orientation error (angle between the desired and the actual load normal), the yaw error
+    (mean over the nodes of the angle from each node's floor direction from the load centre to
+    where the desired rotation puts it) and the centre height error, RMS and max over the run;
+    and per waypoint the time from its t_s until the load is first within WAYPOINT_TILT_DEG (both
+    angles) and WAYPOINT_HEIGHT_M of the waypoint's pose (None: not before the next waypoint's
+    time, or the end)."""
+
+    def __init__(self, traj):
+        from shared_algo.trajectory import Pose
+        self.traj = traj
+        self.pose = Pose()
+        self.wp_t = [r[0] for r in traj.rows]
+        self.wp_pose = [traj.pose_at(t, Pose()) for t in self.wp_t]
+        self.reached = [None] * len(self.wp_t)
+        self.n = 0
+        self.sq = [0.0, 0.0, 0.0]   # sums of squares: orientation [deg^2], yaw [deg^2], height [m^2]
+        self.max = [0.0, 0.0, 0.0]
+
+    @staticmethod
+    def errors(pose, pack):
+        """(orientation error [deg], yaw error [deg, signed: desired minus actual], centre height
+        error [m, actual minus desired]) of the pack against a desired pose."""
+        from shared_algo.trajectory import normal, yaw_error
+        n = pack.normal()
+        d = normal(pose)
+        c = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, c))))
+        cx = sum(pack.nx) / 3.0
+        cy = sum(pack.ny) / 3.0
+        sx = sy = 0.0
+        for j in range(3):
+            e = yaw_error(pose, j, pack.nx[j] - cx, pack.ny[j] - cy)
+            sx += math.cos(e)
+            sy += math.sin(e)
+        return tilt, math.degrees(math.atan2(sy, sx)), sum(pack.nz) / 3.0 - pose.z
+
+    def observe(self, t, pack):
+        p = self.traj.pose_at(t, self.pose)
+        errs = self.errors(p, pack)
+        self.n += 1
+        for k in range(3):
+            e = abs(errs[k])
+            self.sq[k] += e * e
+            if e > self.max[k]:
+                self.max[k] = e
+        k = len(self.wp_t) - 1
+        while k > 0 and t < self.wp_t[k]:
+            k -= 1
+        if t >= self.wp_t[k] and self.reached[k] is None:
+            a, y, h = self.errors(self.wp_pose[k], pack)
+            if a < WAYPOINT_TILT_DEG and abs(y) < WAYPOINT_TILT_DEG and abs(h) < WAYPOINT_HEIGHT_M:
+                self.reached[k] = t - self.wp_t[k]
+
+    def summary(self):
+        n = max(1, self.n)
+        rms = [math.sqrt(v / n) for v in self.sq]
+        return {
+            "trajectory_rms_orientation_error_deg": rms[0],
+            "trajectory_max_orientation_error_deg": self.max[0],
+            "trajectory_rms_yaw_error_deg": rms[1],
+            "trajectory_max_yaw_error_deg": self.max[1],
+            "trajectory_rms_height_error_m": rms[2],
+            "trajectory_max_height_error_m": self.max[2],
+            "trajectory_waypoint_reached_s": list(self.reached),
         }

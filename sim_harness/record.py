@@ -2,6 +2,8 @@
 
 import csv
 
+from sim_harness.failures import explain_all
+
 HEADER = (["t_s", "tilt_deg"] + ["agent%d_%s_m" % (i, c) for i in range(6) for c in "xy"]
           + ["node%d_%s_m" % (j, c) for j in range(3) for c in "xyz"])
 
@@ -41,10 +43,26 @@ def summary_text(run):
         "  compression violations %d; worst constraint residual %.1e m; node jumps %d; blocked ticks %d" % (
             s["compression_violations"], s["max_residual_m"], s["node_jumps"], s["blocked_ticks"]),
     ]
+    if s.get("rod_max_compression_n") is not None:  # statics (sim_harness.worlds.statics)
+        lines.append("  rods: compression up to %.2f N, tension up to %.2f N (%.1f s with a rod in "
+                     "tension); smallest margins: tipping %.3f N m, sliding %.2f N%s" % (
+                         s["rod_max_compression_n"], s["rod_max_tension_n"], s["rod_tension_s"],
+                         s["min_tip_margin_nm"], s["min_slide_margin_n"],
+                         "; a robot " + " and ".join(s["physical_failures"])
+                         if s["physical_failures"] else ""))
+    if s.get("trajectory_rms_orientation_error_deg") is not None:  # [[trajectory]] (issue 16)
+        lines.append("  trajectory: orientation error RMS %.2f, max %.2f deg; yaw error RMS %.2f, max %.2f "
+                     "deg; centre height error RMS %.1f, max %.1f mm; waypoints reached after %s" % (
+                         s["trajectory_rms_orientation_error_deg"], s["trajectory_max_orientation_error_deg"],
+                         s["trajectory_rms_yaw_error_deg"], s["trajectory_max_yaw_error_deg"],
+                         1000 * s["trajectory_rms_height_error_m"], 1000 * s["trajectory_max_height_error_m"],
+                         ", ".join(sec(v) for v in s["trajectory_waypoint_reached_s"])))
     route = run.route
     if route is not None:
-        lines.append("  route: planned, %.2f m round %d obstacle(s) too wide to pass under the load"
-                     % (route.length_m, route.routed))
+        lines.append("  route: planned, %.2f m round %d obstacle(s) too wide to pass under the load%s"
+                     % (route.length_m, route.routed,
+                        ": " + "; ".join(route.routed_names) if route.routed_names else ""))
+    lines += ["  why: " + e for e in explain_all(s["failures"] + s.get("physical_failures", []))]
     lines += ["  note: " + n for n in s["failure_notes"]]  # what ended the run early, if anything
     for n in run.start.notes:
         lines.append("  note: " + n)

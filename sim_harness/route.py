@@ -162,12 +162,27 @@ def astar(cost, s, g):
     return None
 
 
+def obstacle_name(discs, polys, o):
+    """An obstacle of a scenario by kind, number (its place among the scenario's discs, or its
+    polygons, from 0) and where it is, for a message."""
+    for k, d in enumerate(discs):
+        if d is o or tuple(d) == tuple(o):
+            return "disc %d at (%.2f, %.2f), r %.2f m" % (k, d[0], d[1], d[2])
+    for k, p in enumerate(polys):
+        if p is o or [tuple(q) for q in p] == [tuple(q) for q in o]:
+            cx = sum(q[0] for q in p) / len(p)
+            cy = sum(q[1] for q in p) / len(p)
+            return "polygon %d round (%.2f, %.2f), %d corners" % (k, cx, cy, len(p))
+    return "an obstacle"
+
+
 class Route:
     """The load centre's route from `start` to `goal` [m] round the obstacles it must go round
     (discs [(x, y, r)], polygons [[(x, y), ...]]) of a pack of `geometry` (a params preset).
 
     path       [(x, y)] from start to goal; [start, goal] when nothing is in the way
     routed     how many obstacles the route goes round
+    routed_names  each of them by kind, number and place ("disc 1 at (1.20, 0.40), r 0.15 m")
     length_m   the path's length [m]
     resolution_m  the grid's cell [m] (RESOLUTION_M, coarser over a large area)
 
@@ -178,6 +193,7 @@ class Route:
         self.goal = (float(goal[0]), float(goal[1]))
         self.lookahead_m = lookahead_m
         start = (float(start[0]), float(start[1]))
+        self.all_discs, self.all_polys = list(discs), list(polys)  # to name an obstacle by its number
         rd, rp = must_go_round(start, goal, discs, polys, geometry)
         self.resolution_m = None  # the grid's cell [m], when planned
         self.path = [start, self.goal]
@@ -188,6 +204,7 @@ class Route:
                 break
             rp = rp + more
         self.routed = len(rd) + len(rp)
+        self.routed_names = [obstacle_name(discs, polys, o) for o in rd + rp]
         self.s = [0.0]
         for (x0, y0), (x1, y1) in zip(self.path, self.path[1:]):
             self.s.append(self.s[-1] + math.hypot(x1 - x0, y1 - y0))
@@ -225,8 +242,9 @@ class Route:
         cost[near & (cost == np.inf)] = 1.0 + WEIGHT
         cells = astar(cost.tolist(), s, g)
         if cells is None:
-            raise RouteError("route: no way from (%.2f, %.2f) to the goal (%.2f, %.2f) round the %d "
-                             "obstacle(s) the pack cannot straddle" % (start + self.goal + (len(discs) + len(polys),)))
+            raise RouteError("route: no way from (%.2f, %.2f) to the goal (%.2f, %.2f) round the %d obstacle(s) "
+                             "the pack cannot straddle: %s" % (start + self.goal + (len(discs) + len(polys), "; ".join(
+                                 obstacle_name(self.all_discs, self.all_polys, o) for o in discs + polys))))
         return [start] + [(x0 + res * i, y0 + res * j) for i, j in cells[1:-1]] + [self.goal]
 
     def carrot(self, cx, cy):

@@ -130,6 +130,9 @@ def add_noise(m, rng, height_sd, position_sd, rod_m, joint_z_m):
         m.centre_dy += rng.gauss(0.0, position_sd)
 
 
+WORLDS = ("kinematic", "mujoco")  # run(world=...): the kinematic 6-PPSS world, MuJoCo's physics
+
+
 def controller_names():
     """Every controller the simulator can run: the robots' (shared_algo) and the host-only
     full-information ones (sim_harness.oracle)."""
@@ -144,7 +147,7 @@ def not_finite(ctrl, agent, t, vx, vy):
 
 
 def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None, on_tick=None,
-        stop=None):
+        stop=None, world="kinematic"):
     """Simulate scenario `sc`. `controller` overrides sc.controller; `seed` overrides sc.seed for
     the start draw, headings, noise and loss (each from its own seeded generator);
     `on_tick(t, pack)` is called after each tick (disturbances, visualisers); `stop(metrics)`,
@@ -158,10 +161,19 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
 
     A command that is not a finite velocity (nan, inf) ends the run at that tick, before the
     pack moves: metrics.failures() is ["controller_not_finite"] (plus whatever the run had
-    already done wrong), and its summary's failure_notes names the controller, agent and time."""
+    already done wrong), and its summary's failure_notes names the controller, agent and time.
+
+    world: "kinematic" (sim_harness.worlds.kinematics, the default) or "mujoco" (the same start,
+    controllers, sensing, noise and loss; the pack moved by MuJoCo's physics at 1 ms,
+    sim_harness.worlds.mujoco_model.MujocoWorld; needs the `physics` extra)."""
     seed = sc.seed if seed is None else seed
     start = start if start is not None else start_configuration(sc, random.Random(seed))
     pack = start.pack
+    if world == "mujoco":
+        from sim_harness.worlds.mujoco_model import MujocoWorld
+        pack = MujocoWorld(sc.geometry, sc.body_params(), pack, 1.0 / sc.rate_hz)
+    elif world != "kinematic":
+        raise ValueError("world: %r (known: %s)" % (world, ", ".join(WORLDS)))
     headings = start.headings
     rng = random.Random(seed * 7919 + 1)  # noise and loss
     g = sc.geometry
@@ -175,9 +187,19 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
                 raise ValueError("%r %s: for scenarios without a goal, such as the balance studies "
                                  "of pack compare and pack montecarlo" % (name, LEVELS_ONLY))
             oracle = make_host_controller(name, sc)
+    # a desired pose trajectory ([[trajectory]]): every robot gets the same one, and the load
+    # centre's desired position at t is the goal the sensing reports (goal minus load centre)
+    traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
     if oracle is None:
         controllers = [make_controller(name, i, params) for i in range(N_AGENTS)]
+        if traj is not None:
+            if not getattr(controllers[0], "FOLLOWS_TRAJECTORY", False):
+                raise ValueError("%r does not follow a [[trajectory]] (FOLLOWS_TRAJECTORY is False)" % name)
+            for k in controllers:
+                k.set_trajectory(traj)
     else:
+        if traj is not None:
+            raise ValueError("%r does not follow a [[trajectory]] yet" % name)
         controllers = [oracle] * N_AGENTS
         full = None
     meas = [Measurement() for _ in range(N_AGENTS)]
@@ -185,7 +207,10 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     wheel_out = [0.0, 0.0, 0.0]
     dt = 1.0 / sc.rate_hz
     n_steps = int(round((horizon_s if horizon_s is not None else sc.duration_s) * sc.rate_hz))
-    if sc.goal is None:
+    if traj is not None:
+        goal = (traj.rows[-1][1], traj.rows[-1][2])  # where the trajectory ends, for the metrics
+        desired = traj.pose_at(0.0)
+    elif sc.goal is None:
         c = pack.centre()
         goal = (c[0], c[1])
     else:
@@ -213,6 +238,10 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     for step in range(1, n_steps + 1):
         t = step * dt
         sync_state(state, pack, t)
+        if traj is not None:
+            traj.pose_at(t, desired)
+            state.goal_x = desired.x
+            state.goal_y = desired.y
         if route is not None:
             route.aim(state)
         if oracle is not None:

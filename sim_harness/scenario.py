@@ -10,6 +10,7 @@ import tomllib
 
 from shared_algo import params as algo_params
 from shared_algo.controller import parameter_defaults
+from sim_harness.worlds.bodies import bodies as bodies_of, check_field as check_body_field
 
 SCENARIO_DIR = pathlib.Path(__file__).resolve().parent / "scenarios"
 
@@ -53,6 +54,12 @@ class Scenario:
     # controller
     controller: str = "toggle"
     gains: dict = dataclasses.field(default_factory=dict)
+    # physical parameters overriding the preset's (sim_harness.worlds.bodies.FIELDS, SI units)
+    bodies: dict = dataclasses.field(default_factory=dict)
+    # desired load pose over time ([[trajectory]], issue 16): waypoints as the file gives them,
+    # {"t_s", "xy", "height_m", "tilt_deg", "tilt_dir_deg", "yaw_deg"}, all but t_s optional
+    # (waypoints()); [] holds the load level at the desired node height, as before
+    trajectory: list = dataclasses.field(default_factory=list)
     # set by load() and parse(), not fields (a scenario built in code has neither):
     source = None                     # the file it was read from, for error messages
     obstacle_order = None             # file index of each disc and polygon: ([n], [n])
@@ -66,6 +73,35 @@ class Scenario:
         if self.obstacle_order is not None:
             return "obstacles[%d]" % self.obstacle_order[kind == "polygon"][i]
         return "obstacles[%d]" % (i if kind == "disc" else len(self.discs) + i)
+
+    def body_params(self):
+        """The preset's physical parameters (sim_harness.worlds.bodies) with [bodies] applied."""
+        return bodies_of(self.preset, self.bodies)
+
+    def waypoints(self):
+        """The trajectory's waypoints in full, [(t, x, y, z, tilt, tilt_dir, yaw)] in s, m and
+        rad: a field a waypoint leaves out keeps the waypoint before's value; the first's are the
+        start centre, the desired node height (controller.node_z), level, and start.yaw_deg."""
+        prev = {"xy": self.centre, "height_m": None, "tilt_deg": 0.0, "tilt_dir_deg": 0.0,
+                "yaw_deg": self.yaw_deg}
+        out = []
+        for w in self.trajectory:
+            prev = dict(prev)
+            prev.update({k: v for k, v in w.items() if k != "t_s"})
+            if prev["height_m"] is None:
+                prev["height_m"] = self.controller_params()["node_z"]
+            x, y = prev["xy"]
+            out.append((float(w["t_s"]), float(x), float(y), float(prev["height_m"]),
+                        math.radians(prev["tilt_deg"]), math.radians(prev["tilt_dir_deg"]),
+                        math.radians(prev["yaw_deg"])))
+        return out
+
+    def trajectory_plan(self):
+        """The shared_algo.trajectory.Trajectory every robot follows, or None without one."""
+        if not self.trajectory:
+            return None
+        from shared_algo.trajectory import Trajectory
+        return Trajectory(self.waypoints())
 
     def controller_params(self):
         p = algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
@@ -162,15 +198,81 @@ def parse(doc, source="<scenario>"):
                                         % (source, k, ", ".join(known)))
         elif key == "obstacles":
             sc.discs, sc.polygons, sc.obstacle_order = _obstacles(source, value)
+        elif key == "trajectory":
+            sc.trajectory = _trajectory(source, value)
+        elif key == "bodies":
+            if not isinstance(value, dict):
+                raise ScenarioError("%s: [bodies]: expected a table" % source)
+            for k, v in value.items():
+                try:
+                    sc.bodies[k] = check_body_field(k, v)
+                except ValueError as e:
+                    raise ScenarioError("%s: bodies.%s" % (source, e)) from None
         elif key in _SECTIONS[""]:
             v = _check("%s: %s" % (source, key), _SECTIONS[""][key], value)
             if key != "description":  # checked, not kept
                 setattr(sc, key, v)
         else:
             raise ScenarioError("%s: %s: unknown field (known: %s)" % (
-                source, key, ", ".join(sorted(set(_SECTIONS) - {""} | set(_SECTIONS[""]) | {"obstacles"}))))
+                source, key, ", ".join(sorted(set(_SECTIONS) - {""} | set(_SECTIONS[""]) | {"obstacles", "bodies", "trajectory"}))))
     _validate(sc, source)
     return sc
+
+
+_WAYPOINT = {"t_s": float, "xy": "xy", "height_m": float, "tilt_deg": float, "tilt_dir_deg": float,
+             "yaw_deg": float}
+
+
+def _trajectory(source, value):
+    """[[trajectory]] tables -> waypoint dicts (types checked here; reach in _validate)."""
+    if not isinstance(value, list) or not value:
+        raise ScenarioError("%s: trajectory: expected [[trajectory]] tables (at least one)" % source)
+    out = []
+    for n, w in enumerate(value):
+        where = "%s: trajectory[%d]" % (source, n)
+        if not isinstance(w, dict):
+            raise ScenarioError("%s: expected a table" % where)
+        if "t_s" not in w:
+            raise ScenarioError("%s.t_s: missing (the waypoint's time [s])" % where)
+        row = {}
+        for k, v in w.items():
+            if k not in _WAYPOINT:
+                raise ScenarioError("%s.%s: unknown field (known: %s)" % (where, k, ", ".join(sorted(_WAYPOINT))))
+            row[k] = _check("%s.%s" % (where, k), _WAYPOINT[k], v)
+        out.append(row)
+    return out
+
+
+def _trajectory_problem(sc):
+    """What is wrong with sc's trajectory, naming the waypoint, or None: times not increasing,
+    a tilt outside [0, 45] degrees, or a pose the rig cannot take (shared_algo.trajectory.
+    pose_problem: node heights outside the rods' reach, or a tilt needing more than the rods
+    give), at a waypoint or on the way between two (sampled 20 times per segment)."""
+    from shared_algo.trajectory import Pose, Trajectory, pose_problem
+    rows = sc.waypoints()
+    g = sc.geometry
+    R, z0, L = g["circumradius_m"], g["joint_z_m"], g["rod_m"]
+    for n, w in enumerate(rows):
+        if w[0] < 0.0:
+            return "trajectory[%d].t_s: %g s is before the start" % (n, w[0])
+        if n and not w[0] > rows[n - 1][0]:
+            return "trajectory[%d].t_s: %g s is not after trajectory[%d]'s %g s" % (n, w[0], n - 1, rows[n - 1][0])
+        tilt = math.degrees(w[4])
+        if not 0.0 <= tilt <= 45.0:
+            return "trajectory[%d].tilt_deg: %g is outside [0, 45] (lean the other way with tilt_dir_deg)" % (n, tilt)
+        problem = pose_problem(Pose(*w[1:]), R, z0, L)
+        if problem is not None:
+            return "trajectory[%d]: cannot be reached: %s" % (n, problem)
+    traj = Trajectory(rows)
+    p = Pose()
+    for n in range(1, len(rows)):
+        for k in range(1, 20):
+            t = rows[n - 1][0] + (rows[n][0] - rows[n - 1][0]) * k / 20.0
+            problem = pose_problem(traj.pose_at(t, p), R, z0, L)
+            if problem is not None:
+                return "trajectory[%d] -> trajectory[%d], at %.2f s: cannot be reached: %s" % (
+                    n - 1, n, t, problem)
+    return None
 
 
 def _obstacles(source, value):
@@ -281,6 +383,20 @@ def _validate(sc, source):
     if not lo < p["node_z"] < hi:
         raise ScenarioError("%s: controller.node_z: %g m is out of reach: preset %s's rods reach "
                             "(%g, %g) m" % (source, p["node_z"], sc.preset, lo, hi))
+    if sc.trajectory:
+        if sc.goal is not None:
+            raise ScenarioError("%s: goal.xy: the [[trajectory]] sets where the load goes; leave "
+                                "goal.xy out" % source)
+        if sc.route != "straight":
+            raise ScenarioError("%s: goal.route: %r with a [[trajectory]] is not supported yet "
+                                "(the waypoints are the route)" % (source, sc.route))
+        from sim_harness.oracle import HOST_CONTROLLERS
+        if sc.controller in HOST_CONTROLLERS:
+            raise ScenarioError("%s: controller.name: %r does not follow a [[trajectory]] yet"
+                                % (source, sc.controller))
+        problem = _trajectory_problem(sc)
+        if problem is not None:
+            raise ScenarioError("%s: %s" % (source, problem))
 
 
 def load(name_or_path):

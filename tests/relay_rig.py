@@ -61,8 +61,9 @@ def meas_values(m):
 
 class RelayRig:
     def __init__(self, tmp_path, bodies_fn=None, version=(3, 0), rate_hz=120.0, pack_extra="",
-                 record=None, duration_s=30.0, mode="onboard", load_body=False):
+                 record=None, duration_s=30.0, mode="onboard", load_body=False, extra_args=(), verbose=True):
         self.tmp = tmp_path
+        self.verbose = verbose  # --verbose: the long status line each second (status_lines() reads it)
         self.load_body = load_body
         self.bodies = still_bodies(load_body)
         self._user_bodies = bodies_fn or (lambda t: self.bodies)
@@ -70,6 +71,7 @@ class RelayRig:
         self._lock = threading.Lock()
         self.version, self.rate_hz, self.pack_extra = version, rate_hz, pack_extra
         self.record, self.duration_s, self.mode = record, duration_s, mode
+        self.extra_args = list(extra_args)  # more flags for `pack relay` (--live 0 ...)
         self.fake = self.proc = None
         self.sinks = []
         self.got = [[] for _ in range(6)]  # per robot: (time received, kind, x)
@@ -113,9 +115,10 @@ class RelayRig:
             % (self.mode, key, self.pack_extra, self.fake.command_port,
                'body = "load"' if self.load_body else 'corners = ["corner0", "corner1", "corner2"]', robots))
         cmd = [sys.executable, "-m", "host.cli", "relay", "--config", str(self.config), "--bind", LO,
-               "--no-advertise", "--duration-s", str(self.duration_s)]
+               "--no-advertise", "--duration-s", str(self.duration_s)] + (["--verbose"] if self.verbose else [])
         if self.record:
             cmd += ["--record", str(self.record)]
+        cmd += self.extra_args
         env = dict(os.environ, PYTHONUNBUFFERED="1")  # status lines as they are printed
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, bufsize=1, env=env)

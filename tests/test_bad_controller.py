@@ -155,6 +155,7 @@ def test_a_robot_whose_controller_returns_nan_or_raises_stops_says_so_once_and_k
             tel = fw.measurement(soak.example_measurement(t=t))
             assert tel is not None, fw.console()  # answered: no crash, no NaN on the wire
             assert not any(tel["wheels"]) and tel["state"] == wire.STATE_NAMES.index("running")
+            assert fw.console().count(said) == 1, (t, fw.console())  # said at the first
         out = fw.console()
         assert out.count(said) == 1, out
         assert variant == "nan" or "): motors stopped" in out

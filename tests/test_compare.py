@@ -146,7 +146,7 @@ def test_compare_grid_and_table():
             assert c["ratio_below_to_oracle_ci95"] == [1.0, 1.0]
             assert c["ratio_crossed_to_oracle"] == 1.0
     text = compare.table(rep)
-    assert text.count("\n") == len(rep["cells"]) + 1 and "oracle" in text
+    assert text.count("\n") == len(rep["cells"]) + compare.HEADER_LINES and "oracle" in text
     rep2 = compare.run_compare(["trim"], 2, seed=2, workers=1, horizon_s=1.0, progress=False)
     assert rep2["cells"][0]["ratio_below_to_oracle"] is None
     assert "no ratios: `oracle` is not among --controllers" in compare.table(rep2)
@@ -158,7 +158,7 @@ def test_the_table_shows_every_controller_name_whole():
     # two names that share their first 8 letters stay two names in the table
     rep = compare.run_compare(["oracle", "oracle-together"], 1, seed=2, workers=1, horizon_s=1.0,
                               progress=False)
-    rows = compare.table(rep).splitlines()[1:3]
+    rows = compare.table(rep).splitlines()[compare.HEADER_LINES:compare.HEADER_LINES + 2]
     assert [r.split()[3] for r in rows] == ["oracle", "oracle-together"], rows
 
 
@@ -242,7 +242,7 @@ def test_cli_writes_the_report(tmp_path, capsys):
     assert rc == 0
     rep = json.loads(out.read_text())
     assert [c["controller"] for c in rep["cells"]] == ["toggle", "trim", "oracle"]
-    assert "xo.b" in capsys.readouterr().out
+    assert "median / oracle's median" in capsys.readouterr().out
 
 
 def test_cli_errors_are_one_line():
@@ -254,3 +254,86 @@ def test_cli_errors_are_one_line():
         with pytest.raises(PackError) as e:
             _cli(argv + ["--trials", "1", "--quiet"])
         assert what in str(e.value) and "\n" not in str(e.value)
+
+
+# ---- the table and the figure a reader gets (issue 19, part 3) --------------------------------
+
+def _small_report():
+    return compare.run_compare(["trim", "oracle"], 2, noise_mm=(0.0, 2.0), loss=(0.1,), placements=("nominal",),
+                               seed=2, workers=1, horizon_s=1.5, progress=False)
+
+
+def test_the_header_names_every_column_and_groups_them():
+    import re
+    rep = _small_report()
+    for wide in (False, True):
+        lines = compare.table(rep, wide=wide).splitlines()
+        groups, names, rows = lines[0], lines[1], lines[compare.HEADER_LINES:compare.HEADER_LINES + len(rep["cells"])]
+        cols = compare.table_columns(rep, wide)
+        # each column's name is in the header, over its own values (rows and header as wide)
+        assert [n.strip() for _, n, _ in cols] == re.split(r"  +", names.strip()), names
+        for row in rows:
+            assert len(re.split(r"  +", row.strip())) == len(cols), row
+            assert len(row) == len(names)
+        for g in set(g for g, _, _ in cols if g):
+            assert g in groups  # e.g. "first below 2 deg [s]" over its median and p95
+        assert "first below 2 deg [s]" in groups and "stays below 2 deg [s]" in groups
+        assert "median / oracle's median" in groups
+        assert ("collision" in names) == wide and ("Fig.10" in names) == wide
+
+
+def test_help_says_trials_are_per_cell_and_every_json_flag_is_explained():
+    from host import cli
+    ap = argparse.ArgumentParser()
+    studies_cli.add_compare(ap)
+    help_text = {a.dest: a.help for a in ap._actions}
+    assert "PER CELL" in help_text["trials"]
+    assert help_text["wide"] and help_text["plot"]
+    missing = []
+    for a in cli.parser()._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                for b in sub._actions:
+                    if any(o.endswith("json") for o in b.option_strings) and not b.help:
+                        missing.append("%s %s" % (name, b.option_strings[0]))
+    assert not missing, missing
+
+
+def test_cli_plot_writes_the_grid_figure(tmp_path, capsys):
+    from PIL import Image
+    out = tmp_path / "c.json"
+    rc = _cli(["--controllers", "trim,oracle", "--trials", "2", "--noise-mm", "0,2", "--loss", "0.1",
+               "--placement", "nominal", "--horizon-s", "1.5", "--workers", "1", "--quiet", "--json", str(out),
+               "--plot", "--wide"])
+    assert rc == 0
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(png) as im:
+        im.verify()
+    printed = capsys.readouterr().out
+    assert str(png) in printed and "collision" in printed  # --wide: every column
+
+
+def test_the_grid_figure_has_one_line_per_controller_and_loss_and_the_oracle_in_black(tmp_path):
+    from matplotlib.figure import Figure
+    from sim_harness.figures import plots
+    rep = _small_report()
+    seen = {}
+    save = Figure.savefig
+
+    def spy(self, fname, *a, **kw):
+        seen["fig"] = self
+        return save(self, fname, *a, **kw)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Figure, "savefig", spy)
+        plots.compare_figure(rep, tmp_path / "g.png")
+    fig = seen["fig"]
+    labels = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert labels == ["trim, loss 0.1", "oracle, loss 0.1 (the ratios' yardstick)"], labels
+    ax = fig.axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    oracle = lines["oracle, loss 0.1 (the ratios' yardstick)"]
+    assert oracle.get_color() == "black" and list(oracle.get_xdata()) == [0.0, 2.0]
+    medians = [c["below_2deg_s"]["median"] for c in rep["cells"] if c["controller"] == "oracle"]
+    assert list(oracle.get_ydata()) == medians
+    assert "noise" in ax.get_xlabel() and "median time to first get below 2 deg" in ax.get_ylabel()

@@ -80,7 +80,7 @@ def pack_home(tmp_path, monkeypatch):
 
 def pack_file(port):
     (home.home() / "pack.toml").write_text(
-        '[pack]\nport = %d\n[[robot]]\nid = 0\naddress = "127.0.0.1"\n' % port)
+        '[pack]\npreset = "paper-sim"\nport = %d\n[[robot]]\nid = 0\naddress = "127.0.0.1"\n' % port)
 
 
 def quiet(*names):
@@ -172,7 +172,9 @@ def test_a_capture_replayed_after_a_restart_leaves_the_robot_idle_and_its_motors
                 quiet("arm", "start")  # through the socket in the middle: captured
             finally:
                 mid.close()
-            # the relay drives it (offboard: velocities) and records every packet it sends
+            # the relay drives it (offboard: velocities) and records every packet it sends; the
+            # pack file says where the robot is now (the relay checks its config against it)
+            pack_file(fw.port)
             (tmp_path / "pack.key").write_text(key.hex())
             os.chmod(tmp_path / "pack.key", 0o600)
             ports = [fw.port] + [s.getsockname()[1] for s in sinks]

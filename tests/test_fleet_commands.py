@@ -295,3 +295,31 @@ def test_unknown_robot_and_no_key(six, tmp_path, monkeypatch):
     monkeypatch.setenv("PACK_HOME", str(tmp_path / "empty"))
     r = pack(["estop", "--pack", str(tmp_path / "nope.toml")])
     assert r.returncode == 1 and "nope.toml: cannot read" in r.stderr
+
+
+def test_every_command_is_in_the_operators_log_with_who_acknowledged(six):
+    """host/fleet/oplog.py: each pack command appends when, from which tool and process, to whom
+    and who acknowledged; a relay's Tail reads only what came after it started."""
+    from host.fleet import oplog
+    key, port, fws = six
+    tail = oplog.Tail()
+    assert pack(["estop"]).returncode == 0
+    r = pack(["arm"])  # latched in estop: refused by all six, still logged
+    assert r.returncode == 1
+    assert pack(["clear-estop", "--robot", "3"]).returncode == 0
+    recs = tail.poll()
+    assert [x["command"] for x in recs] == ["estop", "arm", "clear-estop"], recs
+    estop, arm, clear = recs
+    assert estop["targets"] == list(range(6)) and estop["acknowledged"] == list(range(6)) and estop["ok"]
+    assert all(estop["acks"][str(i)]["result"] == "ok" and estop["acks"][str(i)]["ms"] < 1000 for i in range(6))
+    assert arm["acknowledged"] == [] and not arm["ok"]
+    assert all(arm["acks"][str(i)]["result"] not in (None, "ok") for i in range(6))  # refusals, answered
+    assert clear["targets"] == [3] and clear["acknowledged"] == [3]
+    assert estop["tool"] == "pack estop (sender %d)" % wire.HOST_CLI and estop["pid"] != os.getpid()
+    assert tail.poll() == []  # read once
+    text = oplog.path().read_text()
+    assert key.hex() not in text  # nothing secret
+    assert (oplog.path().stat().st_mode & 0o777) == 0o600
+    assert oplog.say(arm).startswith("operator: arm from pack arm (sender 241) (pid %d on " % arm["pid"])
+    assert oplog.say(arm).endswith("to robots 0 1 2 3 4 5: acknowledged by none; not by 0 1 2 3 4 5")
+    assert pack(["clear-estop"]).returncode == 0  # leave them idle for the next test

@@ -50,7 +50,7 @@ def test_cli_hil_runs_trim_on_the_robots_as_deployed(tmp_path, capsys):
                "--json", str(out)])
     assert rc == 0
     rep = json.loads(out.read_text())
-    assert rep["success"] and rep["settle_s"] < 1.0
+    assert rep["success"] and rep["first_below_s"] < 1.0
     assert rep["max_deviation_from_sim_m"] < AGREES_M["balance"]  # 7.4e-9 m measured
     assert all(r["rejected"] == 0 and r["missed"] == 0 for r in rep["per_robot"])
     assert "robot 5: sent 750, answered 750" in capsys.readouterr().out
@@ -65,7 +65,7 @@ def test_cli_hil_writes_report(tmp_path, capsys):
     rc = main(["hil", "--scenario", "balance", "--duration-s", "3", "--compare", "--json", str(out)])
     assert rc == 0
     rep = json.loads(out.read_text())
-    for k in ("success", "robots", "interpreter", "mode", "settle_s", "final_tilt_deg", "goal_error_m", "per_robot"):
+    for k in ("success", "robots", "interpreter", "mode", "first_below_s", "settle_s", "final_tilt_deg", "goal_error_m", "per_robot"):
         assert k in rep
     assert rep["max_deviation_from_sim_m"] < AGREES_M["balance"]
     out = capsys.readouterr().out
@@ -83,7 +83,8 @@ def test_world_through_fake_motive_and_relay_agrees_with_direct(mode):
     motive, tr_motive = hil.run_hil(sc, mode=mode, world="motive")
     assert motive["world"] == "motive"
     assert motive["failures"] == direct["failures"] == ["goal_not_reached"]  # 6 s: still on its way
-    assert motive["settle_s"] == direct["settle_s"] < 2.0
+    assert motive["first_below_s"] == direct["first_below_s"] < 2.0
+    assert motive["settle_s"] == motive["stays_below_s"] == direct["settle_s"]
     assert hil.max_deviation_m(tr_direct, tr_motive) < 1e-4  # float32 poses on the wire, no more
     for r in motive["per_robot"]:
         assert r["sent"] == r["answered"] == 300 and r["rejected"] == 0 and r["missed"] == 0, r

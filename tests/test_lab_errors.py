@@ -128,7 +128,7 @@ def test_pack_relay_names_a_misnamed_body_against_a_fake_motive(tmp_path, capsys
         text = text.replace('[[obstacles]]\nbody = "box"\nradius_m = 0.1\n', "")
         p = cfg_with(tmp_path, 'body = "robot0"', 'body = "robot_0"', text)
         rc = pack_main(["relay", "--config", str(p), "--duration-s", "1.2", "--bind", "127.0.0.1",
-                        "--no-advertise"])
+                        "--no-advertise", "--verbose"])
     out = capsys.readouterr().out
     assert rc == 0
     status = [ln for ln in out.splitlines() if ln.startswith("mocap")]

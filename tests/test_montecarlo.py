@@ -27,8 +27,13 @@ def test_cli_writes_report_and_histogram(tmp_path, capsys):
     assert rep["success_rate"] == 1.0, rep["failures"]
     assert rep["settle_s"]["max"] < 5.0
     # the interpolated crossing comes before the first tick below, by under a tick
-    c, b = rep["crossed_2deg_s"], rep["settle_s"]
+    c, b = rep["crossed_2deg_s"], rep["first_below_s"]
     assert c["n"] == b["n"] == 20 and b["median"] - 0.02 < c["median"] <= b["median"]
+    # one meaning of "settle": the time the tilt stays below from (never before the first time below)
+    assert rep["settle_s"] == rep["stays_below_s"]
+    assert rep["stays_below_s"]["median"] >= b["median"] and rep["stays_below_s"]["max"] >= b["max"]
     png = out.with_suffix(".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "success 100.0%" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "success 100.0%" in printed
+    assert "time to first below 2 deg: median" in printed and "settled (stays below 2 deg) from: median" in printed

@@ -44,6 +44,7 @@ DEFAULTS = {
 
 class ThrowawayPD(ToggleController):
     name = "throwaway_pd"
+    FOLLOWS_TRAJECTORY = False  # its own step() does not call self.track (docs/CONTROLLERS.md)
     DEFAULTS = DEFAULTS
     POSITIVE = ("throwaway_pd_kp",)
     AT_MOST = {"throwaway_pd_speed": 0.5}
@@ -243,7 +244,7 @@ def test_pack_montecarlo_runs_it_with_its_parameter(tree, tmp_path):
     r = pack(tree, "montecarlo", "--controller", NAME, "--trials", "2", "--seed", "1", "--workers", "1",
              "--horizon-s", "5", "--param", "throwaway_pd_kp=3", "--quiet", "--json", str(tmp_path / "mc.json"))
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.startswith("2 trials, %s, paper-sim, 10 deg tilt, 5 s horizon: success 100.0%%" % NAME), r.stdout
+    assert r.stdout.startswith("2 trials, %s, paper-sim, 10 deg tilt, 5 s horizon, kinematic world: success 100.0%%" % NAME), r.stdout
     rep = json.loads((tmp_path / "mc.json").read_text())
     assert rep["controller"] == NAME and rep["trials"] == 2 and rep["params"] == {"throwaway_pd_kp": 3.0}
 

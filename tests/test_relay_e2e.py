@@ -110,7 +110,7 @@ def test_pack_relay_end_to_end(tmp_path, capsys):
                            '[mocap]\nsource = "natnet"\nserver_ip = "127.0.0.1"\ncommand_port = %d\nmulticast = false\n'
                            '[load]\ncorners = ["corner0", "corner1", "corner2"]\n%s'
                            % (tmp_path / "pack.key", fake.command_port, robots))
-            rc = main(["relay", "--config", str(cfg), "--duration-s", "1.5", "--bind", "127.0.0.1"])
+            rc = main(["relay", "--config", str(cfg), "--duration-s", "1.5", "--bind", "127.0.0.1", "--verbose"])
         assert rc == 0
         out = capsys.readouterr().out
         lines = [ln for ln in out.splitlines() if ln.startswith("mocap") and "STOPPED" not in ln]

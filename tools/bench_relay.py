@@ -2,6 +2,7 @@
 
     python tools/bench_relay.py                  # 30 s per case: 6 robots at 360 Hz, 60 at 120 Hz
     python tools/bench_relay.py --duration-s 5 --record --multicast
+    python tools/bench_relay.py --cases 1x360 --live   # and with a live view a client never reads
 
 The chain, as in the lab: a FakeMotive (host.standin.fake_motive, its own process) streams NatNet
 4.1 frames, unicast to the client (or multicast, --multicast) on 127.0.0.1 -> host.relay.mocap's
@@ -191,15 +192,17 @@ def _pct(xs, q):
 
 
 def run_case(packs=1, rate_hz=360.0, duration_s=30.0, warmup_s=1.0, multicast=False, mode="onboard",
-             record=None):
+             record=None, live=False):
     """Run the chain for warmup_s + duration_s; returns a dict of figures (see the module docstring).
-    record: an MCAP path to record the first pack's session to (host.relay.recording)."""
+    record: an MCAP path to record the first pack's session to (host.relay.recording); live: the
+    first pack also serves a live view (host.live, as `pack relay --live`) to a Foxglove client
+    that subscribes to every channel and then reads nothing (tests/live_client.py)."""
     from host.relay import mocap, relay as rl
     serve_s = warmup_s + duration_s + 15.0
     fake = sinks = None
     socks = []
     relays = []
-    rec = None
+    rec = view = quiet = None
     tmp = tempfile.TemporaryDirectory(prefix="bench-relay-")
     try:
         sinks, sink_info = _child("sinks", packs, rate_hz, serve_s, False)
@@ -216,6 +219,15 @@ def run_case(packs=1, rate_hz=360.0, duration_s=30.0, warmup_s=1.0, multicast=Fa
             if record is not None and k == 0:
                 from host.relay.recording import Recorder
                 rec = Recorder(record, config=cfg)
+            if live and k == 0:
+                from host.live.feeds import RelayFeed
+                from host.live.server import LiveView
+                if str(ROOT / "tests") not in sys.path:
+                    sys.path.insert(0, str(ROOT / "tests"))
+                from live_client import SilentClient
+                view = LiveView("127.0.0.1", 0, name="bench")
+                rec = RelayFeed(view, rec)
+                quiet = SilentClient(view.port)
             relays.append(rl.Relay(cfg, cfg.key(), sock=s, recorder=rec if k == 0 else None))
             if rec is not None and k == 0:
                 rec.attach(relays[0])
@@ -233,14 +245,21 @@ def run_case(packs=1, rate_hz=360.0, duration_s=30.0, warmup_s=1.0, multicast=Fa
             s.close()
         if rec is not None:
             rec.close()
+        if quiet is not None:
+            quiet.vanish()
+        if view is not None:
+            live_sent = dict(view.published)
+            view.close()
         tmp.cleanup()
     received = sum(sink_stats.get("received", []))
     figures.update(packs=packs, robots=6 * packs, rate_hz=rate_hz, mode=mode, multicast=multicast,
-                   recording=record is not None, packets_received=received,
+                   recording=record is not None, live=view is not None, packets_received=received,
                    fake_frames_sent=fake_stats.get("frames_sent"),
                    fake_frames_skipped=fake_stats.get("frames_skipped"))
     if record is not None:
         figures["recording_bytes"] = pathlib.Path(record).stat().st_size
+    if view is not None:
+        figures["live_published"] = live_sent
     return figures
 
 
@@ -333,6 +352,8 @@ def table(rows):
     for r in rows:
         case = "%d robots @ %g Hz%s%s" % (r["robots"], r["rate_hz"], " mcast" if r["multicast"] else "",
                                          " +rec" if r["recording"] else "")
+        if r.get("live"):
+            case += " +live"
         if r["mode"] != "onboard":
             case += " " + r["mode"]
         lines.append(fmt % (
@@ -354,6 +375,8 @@ def main(argv=None):
     ap.add_argument("--multicast", action="store_true", help="the fake multicasts (default: unicast)")
     ap.add_argument("--record", action="store_true", help="add the 6-robot case with an MCAP recording")
     ap.add_argument("--offboard", action="store_true", help="add the 6-robot case in offboard mode")
+    ap.add_argument("--live", action="store_true",
+                    help="add the 6-robot case with a live view (host.live) and a client that reads nothing")
     ap.add_argument("--cases", default="1x360,10x120", help="packs x rate, comma separated (default 1x360,10x120)")
     ap.add_argument("--json", help="also write the figures here")
     ap.add_argument("--_serve", choices=("fake", "sinks"), help=argparse.SUPPRESS)
@@ -368,27 +391,33 @@ def main(argv=None):
     cases = []
     for c in args.cases.split(","):
         packs, _, rate = c.partition("x")
-        cases.append((int(packs), float(rate), "onboard", False))
+        cases.append((int(packs), float(rate), "onboard", False, False))
     if args.offboard:
-        cases.append((1, 360.0, "offboard", False))
+        cases.append((1, 360.0, "offboard", False, False))
     if args.record:
-        cases.append((1, 360.0, "onboard", True))
+        cases.append((1, 360.0, "onboard", True, False))
+    if args.live:
+        cases.append((1, 360.0, "onboard", False, True))
     rows = []
     print("relay bench: %g s per case after %g s warm-up, %s, %d cores" % (
         args.duration_s, args.warmup_s, "multicast" if args.multicast else "unicast", os.cpu_count() or 0),
         flush=True)
     keep = tempfile.TemporaryDirectory(prefix="bench-relay-")  # the recordings, removed at the end
-    for packs, rate, mode, rec in cases:
+    for packs, rate, mode, rec, live in cases:
         path = os.path.join(keep.name, "bench-%d.mcap" % len(rows)) if rec else None
-        r = run_case(packs, rate, args.duration_s, args.warmup_s, args.multicast, mode, path)
+        r = run_case(packs, rate, args.duration_s, args.warmup_s, args.multicast, mode, path, live)
         rows.append(r)
         print("  done: %d robots @ %g Hz%s" % (r["robots"], rate, " (recorded %d bytes)" % r["recording_bytes"]
                                                if rec else ""), flush=True)
     print(table(rows))
     for r in rows:
-        if r["record_ms_per_frame"] is not None:
+        if r["record_ms_per_frame"] is not None and r["recording"]:
             print("recording (host.relay.recording, MCAP zstd, flushed after each frame): %.3f ms per frame, "
                   "%d bytes for %.0f s" % (r["record_ms_per_frame"], r["recording_bytes"], r["window_s"]))
+        if r.get("live_published"):
+            print("live view (host.live, one client subscribed to every channel, reading nothing): %.3f ms "
+                  "per frame after the packets; messages logged %s" % (
+                      r["record_ms_per_frame"] or 0.0, ", ".join("%s %d" % kv for kv in r["live_published"].items())))
         if r["stops"]:
             print("note: %d robots @ %g Hz: %s" % (r["robots"], r["rate_hz"], "; ".join(r["stops"])))
     keep.cleanup()

@@ -44,7 +44,9 @@ EQUIVALENT = ROOT / "tools" / "mutation_equivalent.txt"
 # -- scopes -------------------------------------------------------------------------------------
 # mutate: {module: None (all of it) or the names in it that are mutated: a function or class by
 #   qualified name ("Robot._do", "Robot" = all its methods), a module-level assignment by its
-#   target ("FIELDS")}. pytest: test files (globs, from the repository root). micropython:
+#   target ("FIELDS")}. pytest: test files (globs, from the repository root) or single tests
+#   (node ids, "tests/test_x.py::test_y": a scope whose files also hold slow tests of other
+#   code runs only those of its own). micropython:
 #   tests/algo modules (globs) run by tools/micropython_tests.py.
 SCOPES = {
     "wire": {
@@ -94,6 +96,34 @@ SCOPES = {
         "pytest": ["tests/test_firmware*.py"],
         "micropython": [],
     },
+    "firmware-safety": {
+        "about": "the firmware's safety paths alone, run in full: motor timeout, e-stop, "
+                 "arm/start/stop, the fault state, and the config checks they rest on",
+        "mutate": {
+            # not Robot.__init__: its counters and first values are the firmware scope's
+            "firmware/app.py": ["Robot.halt", "Robot.act", "Robot.handle", "Robot._do", "Robot.run",
+                                "Robot._run_lockstep"],
+            "firmware/fwconfig.py": ["int_in", "check"],
+        },
+        "pytest": ["tests/test_firmware_config.py", "tests/test_firmware_safety.py",
+                   "tests/test_firmware.py::test_the_default_timeout_stops_the_motors_250_ms_after_the_last_setpoint",
+                   "tests/test_firmware.py::test_no_packet_for_longer_than_timeout_stops_the_wheels",
+                   "tests/test_firmware.py::test_in_lockstep_datagrams_that_are_no_setpoint_do_not_hold_off_the_timeout",
+                   "tests/test_firmware.py::test_estop_latches_until_clear_estop",
+                   "tests/test_firmware.py::test_forged_and_replayed_packets_are_rejected_counted_and_do_not_move_it",
+                   "tests/test_firmware.py::test_bad_config_refuses_to_move_and_names_the_field",
+                   "tests/test_firmware.py::test_bad_json_and_missing_id_are_reported",
+                   "tests/test_firmware.py::test_bad_key_file_is_reported",
+                   "tests/test_firmware.py::test_commands_gains_controller_goal_stop",
+                   "tests/test_firmware.py::test_onboard_measurement_gives_the_shared_algo_wheel_speeds",
+                   "tests/test_firmware.py::test_offboard_velocity_gives_the_wheel_speeds_worked_out_by_hand",
+                   "tests/test_firmware.py::test_forged_packets_get_no_answer_in_lockstep",
+                   "tests/test_firmware.py::test_robot_packets_sent_to_a_robot_are_not_answered",
+                   "tests/test_firmware.py::test_telemetry_rate_and_newest_setpoint_wins",
+                   "tests/test_firmware_sessions.py::test_an_old_version_packet_is_refused_with_its_reason",
+                   "tests/test_bad_controller.py::test_a_robot_whose_controller_returns_nan_or_raises_stops_says_so_once_and_keeps_running"],
+        "micropython": [],
+    },
     "relay": {
         "about": "the relay's safety checks: input guard, and the stop / tilt / timeout paths",
         "mutate": {
@@ -101,11 +131,14 @@ SCOPES = {
             "host/relay/relay.py": ["Relay.on_snapshot", "Relay.on_silence", "Relay.stop_robot",
                               "Relay.stop_pack", "_tilt_deg", "run"],
         },
-        "pytest": ["tests/test_relay.py", "tests/test_relay_hardening.py", "tests/test_relay_guard*.py"],
+        # in-process, on a captured socket (the end-to-end tests of tests/test_relay_hardening.py,
+        # the real `pack relay` over loopback, take 20 s: too slow for 500 mutants)
+        "pytest": ["tests/test_relay_guard*.py", "tests/test_relay_stops.py", "tests/test_relay.py"],
         "micropython": [],
     },
 }
-ALL_ORDER = ("wire", "controller", "adaptive", "sensing", "omni", "firmware", "relay")
+ALL_ORDER = ("wire", "controller", "adaptive", "sensing", "omni", "firmware", "firmware-safety",
+             "relay")
 
 # -- the operator set ---------------------------------------------------------------------------
 # cosmic-ray's core has 213 operators, most of them every binary operator into every other (a + b
@@ -420,6 +453,10 @@ def test_command(scope, base, py):
     sc = SCOPES[scope]
     files = []
     for g in sc["pytest"]:
+        if "::" in g:  # one test (a node id): kept as it is if its file exists
+            if (base / g.split("::")[0]).is_file() and g not in files:
+                files.append(g)
+            continue
         for f in sorted(glob.glob(str(base / g))):
             r = os.path.relpath(f, base)
             if r not in files:

@@ -6,7 +6,7 @@ estop goes to each robot's address, and to the pack's broadcast address if the p
 reports which acknowledged within 100 ms. A robot that never answers is an error: make sure it
 is stopped by hand.
 """
-from host.fleet import home, known
+from host.fleet import home, known, oplog
 from host.fleet.errors import FleetError
 from host.fleet.link import Link
 from shared_algo import wire
@@ -50,6 +50,9 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     missing = [rid for rid in missing if rid not in heard]
     for rid in missing:
         acks.pop(rid, None)
+    oplog.append(oplog.entry(name, acks, list(targets), bool(broadcast), "pack %s (sender %d)"
+                             % (name, wire.HOST_CLI), ok=all(a.result == "ok" for a in acks.values())
+                             and not missing))
     out("%s: %d robot%s, to each address%s" % (
         name, len(robots), "" if len(robots) == 1 else "s",
         " and broadcast %s:%d" % broadcast if broadcast else ""))

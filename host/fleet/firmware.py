@@ -21,7 +21,8 @@ SHARED = ROOT / "shared_algo"
 # What goes on a board (firmware/README.md, "Deploy"), in upload order; main.py goes last so a
 # half-finished upload never starts a new entry point with old modules.
 SHARED_FILES = ("__init__.py", "params.py", "sensing.py", "controller.py", "omni.py", "wire.py",
-                "wire_fmt.py", "wire_rx.py")
+                "wire_fmt.py", "wire_rx.py",
+                "trajectory.py")  # imported by a controller only when it is given a trajectory (issue 16)
 # plus the module of every controller the registry imports on first use (a robot can be told to
 # run any registered controller; shared_algo/controller.py CONTROLLERS, "module:Class")
 CONTROLLER_FILES = tuple(sorted({c.split(":")[0].rsplit(".", 1)[-1] + ".py"

@@ -16,6 +16,12 @@
     wheel_offset_rad = 0.0              # any config.json field (firmware/README.md) but the
                                         # secrets and key_file
 
+    [[robot]] body = "robot0"           # the relay's name of its mocap rigid body (default robot<id>)
+
+    [relay] [mocap] [rehearsal]         the relay's and the rehearsal's tables, read by
+                                        host/relay/packconfig.py and host/standin/rehearsal.py
+                                        (here only checked to be tables): one file for the lab
+
     pack = load(path)                   raises FleetError, one line per bad field
     pack.robots -> [{"id": 0, "address": (host, port) | None, "fields": {...}}]
     pack.config(robot, ssid, password)  the robot's config.json dict
@@ -27,7 +33,9 @@ from host.fleet.errors import FleetError
 from shared_algo.controller import params_for
 
 PACK_ONLY = ("name", "broadcast")
-ROBOT_ONLY = ("id", "address")
+ROBOT_ONLY = ("id", "address", "body")  # body: its mocap rigid body (the relay's, not config.json)
+OTHER_TABLES = ("relay", "mocap", "rehearsal")  # the relay's and the rehearsal's (not checked here)
+RELAY_TOML_TABLES = ("robots", "load", "obstacles", "controller")  # an old relay config's own
 SECRETS = ("wifi_password",)
 NOT_HERE = ("key_file",)  # provision puts the key beside config.json
 
@@ -56,8 +64,9 @@ def parse_address(text, default_port, ipv4_only=False):
 
 
 class Pack:
-    def __init__(self, path, name, broadcast, defaults, robots):
+    def __init__(self, path, name, broadcast, defaults, robots, tables=None):
         self.path = path
+        self.tables = tables or {}  # [relay], [mocap], [rehearsal] as written (dicts)
         self.name = name
         self.broadcast = broadcast  # (host, port) or None
         self.defaults = defaults
@@ -120,10 +129,17 @@ def load(path):
         raise FleetError("%s: cannot read (%s)" % (path, e.strerror)) from None
     except tomllib.TOMLDecodeError as e:
         raise FleetError("%s: not valid TOML (%s)" % (path, e)) from None
+    if "robot" not in doc and any(k in doc for k in RELAY_TOML_TABLES):
+        raise FleetError("%s: this is a relay config ([[robots]], [load]), not a pack file: give the "
+                         "pack file (its [[robot]] tables); it drives `pack relay` too, with [relay] "
+                         "and [mocap] tables (docs/LAB.md)" % path)
     errors = []
     for k in doc:
-        if k not in ("pack", "robot"):
-            errors.append("%s: %s: unknown table (known: [pack], [[robot]])" % (path, k))
+        if k not in ("pack", "robot") + OTHER_TABLES:
+            errors.append("%s: %s: unknown table (known: [pack], [[robot]], %s)" % (
+                path, k, ", ".join("[%s]" % t for t in OTHER_TABLES)))
+        elif k in OTHER_TABLES and type(doc[k]) is not dict:
+            errors.append("%s: %s: must be a table [%s]" % (path, k, k))
     pack = doc.get("pack", {})
     robots = doc.get("robot", [])
     if type(pack) is not dict:
@@ -172,11 +188,15 @@ def load(path):
                         where, address[1], port))
             except ValueError as e:
                 errors.append("%s.address: %s" % (where, e))
-        out.append({"id": rid, "address": address, "fields": merged})
+        body = r.get("body", "robot%d" % rid)
+        if type(body) is not str or not body:
+            errors.append("%s.body: must be the name of its mocap rigid body, got %r" % (where, body))
+        out.append({"id": rid, "address": address, "fields": merged, "body": body})
     if errors:
         raise FleetError(errors)
     out.sort(key=lambda r: r["id"])
-    return Pack(path, name, broadcast, defaults, out)
+    return Pack(path, name, broadcast, defaults, out,
+                {k: doc[k] for k in OTHER_TABLES if k in doc})
 
 
 def check_config(cfg, where, key_path, params_where=None):

@@ -58,6 +58,9 @@ class PackConfig:
     def controller_params(self):
         return algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
 
+    def _key_field(self):
+        return "relay.key_file" if getattr(self, "kind", None) == "pack file" else "pack.key_file"
+
     def key(self):
         """The pack key (32 bytes) from key_file: 64 hex digits, or 32 raw bytes. Refused when
         others can read or write it (as `pack provision` refuses its own key.hex)."""
@@ -68,13 +71,13 @@ class PackConfig:
             hint = ("run `pack provision --pack pack.toml` (it writes %s)" % default_key_file()
                     if p == default_key_file() else "give the key provisioned by `pack provision`, %s"
                     % default_key_file())
-            raise PackConfigError("%s: pack.key_file: cannot read %s (%s); %s"
-                                  % (self.path, p, e.strerror, hint)) from None
+            raise PackConfigError("%s: %s: cannot read %s (%s); %s"
+                                  % (self.path, self._key_field(), p, e.strerror, hint)) from None
         from host.fleet.home import exposed_mode  # noqa: PLC0415
         mode = exposed_mode(p)
         if mode is not None:
-            raise PackConfigError("%s: pack.key_file: %s is readable by others (mode %04o): chmod 600 %s"
-                                  % (self.path, p, mode, p))
+            raise PackConfigError("%s: %s: %s is readable by others (mode %04o): chmod 600 %s"
+                                  % (self.path, self._key_field(), p, mode, p))
         text = raw.strip()
         key = None
         if len(text) == 64:
@@ -85,10 +88,10 @@ class PackConfig:
         if key is None and len(raw) == 32:
             key = raw
         if key is None:
-            raise PackConfigError("%s: pack.key_file: %s is not 32 bytes or 64 hex digits" % (self.path, p))
+            raise PackConfigError("%s: %s: %s is not 32 bytes or 64 hex digits" % (self.path, self._key_field(), p))
         if not any(key):  # the wire refuses it: a placeholder, never a key
-            raise PackConfigError("%s: pack.key_file: %s is all zeros, not a key: run `pack provision`"
-                                  % (self.path, p))
+            raise PackConfigError("%s: %s: %s is all zeros, not a key: run `pack provision`"
+                                  % (self.path, self._key_field(), p))
         return key
 
 
@@ -351,6 +354,8 @@ def _mocap_section(mc, path):
 
 
 def load(path):
+    """A relay config from the pack file (its [[robot]] tables, [pack], [relay], [mocap]: the one
+    file of the lab, from_pack_file) or from an old relay config ([[robots]], [load] ...)."""
     p = pathlib.Path(path)
     try:
         text = p.read_text()
@@ -360,4 +365,110 @@ def load(path):
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise PackConfigError("%s: not valid TOML: %s" % (p, e)) from None
-    return parse(doc, p)
+    if "robot" in doc:
+        return from_pack_file(p)
+    cfg = parse(doc, p)
+    cfg.kind = "relay config"
+    return cfg
+
+
+# ---- the pack file (host/fleet/packfile.py) as the relay's config --------------------------
+RELAY_FIELDS = ("key_file", "rate_hz", "sensor_range_m", "goal", "route", "tilt_stop_deg",
+                "frame_timeout_ms", "min_mocap_hz", "min_packet_hz", "room_m", "max_speed_m_s")
+DEFAULT_CORNERS = ["corner0", "corner1", "corner2"]  # the load's corner bodies, by default
+_RENAMED = (("pack.key_file", "relay.key_file"), ("load", "relay.load"), ("obstacles", "relay.obstacles"),
+            ("controller.", "pack.params."), ("robots[", "robot["))
+
+
+def from_pack_file(path):
+    """The relay's config from the pack file: robots (id, address, port, body = its mocap rigid
+    body, default robot<id>), mode, controller, preset and params from [pack]; [relay] the
+    relay's own fields (rate_hz, goal, route, tilt_stop_deg ..., `load` = {corners = [...]} or
+    {body = ...}, default the corners corner0..2; [[relay.obstacles]]); [mocap] as in a relay
+    config. A robot provisioned for another mode or preset than the pack's is refused, naming
+    both: the relay senses and sends for the pack's."""
+    from host.fleet import firmware, packfile  # noqa: PLC0415
+    from host.fleet.errors import FleetError  # noqa: PLC0415
+    path = str(path)
+    try:
+        pack = packfile.load(path)
+    except FleetError as e:
+        raise PackConfigError("; ".join(e.lines)) from None
+    relay = pack.tables.get("relay", {})
+    known = set(RELAY_FIELDS) | {"load", "obstacles"}
+    for k in relay:
+        if k not in known:
+            raise PackConfigError("%s: relay.%s: unknown field (known: %s)" % (path, k, ", ".join(sorted(known))))
+    fields = firmware.fwconfig().FIELDS
+    top = {k: pack.defaults.get(k, fields[k][1]) for k in ("preset", "mode", "controller")}
+    for r in pack.robots:
+        for k in ("mode", "preset"):
+            v = r["fields"].get(k, top[k])
+            if v != top[k]:
+                raise PackConfigError(
+                    "%s: robot %d runs %s %r, the pack (and so the relay) %s %r: the relay senses and "
+                    "sends for one; give every robot the pack's %s" % (path, r["id"], k, v, k, top[k], k))
+    doc = {"pack": dict(top, **{k: relay[k] for k in RELAY_FIELDS if k in relay}),
+           "mocap": pack.tables.get("mocap", {}),
+           "load": relay.get("load", {"corners": list(DEFAULT_CORNERS)}),
+           "obstacles": relay.get("obstacles", []),
+           "controller": dict(pack.defaults.get("params", {})),
+           "robots": [{"id": r["id"], "body": r["body"],
+                       "address": r["address"][0] if r["address"] else "pack-%d.local" % r["id"],
+                       "port": r["fields"].get("port", firmware.fwconfig().PORT)} for r in pack.robots]}
+    try:
+        cfg = parse(doc, path)
+    except PackConfigError as e:  # named as the pack file names it
+        msg = str(e)
+        head = path + ": "
+        if msg.startswith(head):
+            rest = msg[len(head):]
+            for old, new in _RENAMED:
+                if rest.startswith(old):
+                    rest = new + rest[len(old):]
+                    break
+            else:
+                if rest.startswith("pack.") and rest.split(".", 1)[1].split(":")[0] in RELAY_FIELDS:
+                    rest = "relay." + rest[len("pack."):]
+            msg = head + rest
+        raise PackConfigError(msg) from None
+    cfg.kind = "pack file"
+    cfg.pack = pack
+    cfg.robots_table = "robot"
+    cfg.robot_index = {r["id"]: k for k, r in enumerate(pack.robots)}
+    return cfg
+
+
+def check_provisioned(cfg):
+    """An old relay config (not the pack file itself) against the pack file `pack provision`
+    kept in the pack home, if there is one: check_against_pack."""
+    if getattr(cfg, "kind", None) != "relay config":
+        return
+    from host.fleet import home, packfile  # noqa: PLC0415
+    from host.fleet.errors import FleetError  # noqa: PLC0415
+    p = home.home() / "pack.toml"
+    if not p.is_file():
+        return
+    try:
+        pack = packfile.load(p)
+    except FleetError:
+        return  # provision checked it; a hand-edited copy is provision's to say
+    check_against_pack(cfg, pack)
+
+
+def check_against_pack(cfg, pack):
+    """An old relay config against the provisioned pack file (host.fleet.packfile.Pack): the
+    preset, the mode, each robot's port; a mismatch is refused naming both."""
+    from host.fleet import firmware  # noqa: PLC0415
+    fields = firmware.fwconfig().FIELDS
+    for k in ("preset", "mode"):
+        want = pack.defaults.get(k, fields[k][1])
+        if getattr(cfg, k) != want:
+            raise PackConfigError("%s: pack.%s is %r, but the provisioned pack file %s says %r: the robots "
+                                  "run %r; give `pack relay --config %s` (the pack file) instead"
+                                  % (cfg.path, k, getattr(cfg, k), pack.path, want, want, pack.path))
+    ports = {r["id"]: r["fields"].get("port", firmware.fwconfig().PORT) for r in pack.robots}
+    for r in cfg.robots:
+        if r.id in ports and r.port != ports[r.id]:
+            raise PackConfigError("%s: robot %d: port %d, but the provisioned pack file %s gives it port %d"
+                                  % (cfg.path, r.id, r.port, pack.path, ports[r.id]))

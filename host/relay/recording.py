@@ -15,7 +15,7 @@ timeline), taken from a monotonic clock anchored once at the start so it never s
                       handled_s (the relay's clock as it handled it), latency, bodies [{id, name, position {x,y,z}, orientation {x,y,z,w},
                       tracking_valid, mean_error}] (metres, pack frame, Z up)
     /tf               the same poses as foxglove.FrameTransforms (parent "world"), so the 3D
-                      panel draws every tracked body
+                      panel draws every tracked body (schema: host.live.channels, the live view's)
     /relay/packet     each packet sent: robot_id, mocap_seq (the frame it followed; 0 before
                       the first), type, sender, dest, seq, length, fields (the decoded payload:
                       measurement, velocity or command; the relay made it, so it parses) and
@@ -42,6 +42,7 @@ import os
 import stat
 import time
 
+from host.live import channels as live_channels
 from shared_algo import wire
 
 __all__ = ["Recorder", "RecordingError", "TOPICS", "SCHEMAS", "packet_record", "config_record",
@@ -68,9 +69,6 @@ def _int(desc):
     return {"type": "integer", "description": desc}
 
 
-_TIME = {"type": "object", "title": "time", "description": "time stamp",
-         "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
 _VEC3 = {"type": "object", "title": "foxglove.Vector3",
          "properties": {k: _num(k + " [m]") for k in "xyz"}, "required": ["x", "y", "z"]}
 _QUAT = {"type": "object", "title": "foxglove.Quaternion",
@@ -100,18 +98,7 @@ MOCAP_FRAME = {
     "required": ["seq", "time_s", "frame_number", "received_s", "bodies"],
 }
 
-FRAME_TRANSFORMS = {
-    "title": "foxglove.FrameTransforms",
-    "description": "An array of FrameTransform messages",
-    "type": "object",
-    "properties": {"transforms": {"type": "array", "items": {
-        "title": "foxglove.FrameTransform", "type": "object",
-        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
-                       "child_frame_id": {"type": "string"}, "translation": _VEC3,
-                       "rotation": _QUAT},
-        "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"]}}},
-    "required": ["transforms"],
-}
+FRAME_TRANSFORMS = live_channels.FRAME_TRANSFORMS  # /tf: one definition, the live view's too
 
 RELAY_PACKET = {
     "title": "robotic_pack.RelayPacket",
@@ -172,12 +159,28 @@ RELAY_STATUS = {
     },
 }
 
+OPERATOR_COMMAND = {
+    "title": "robotic_pack.OperatorCommand",
+    "description": "A pack command an operator gave (host/fleet/oplog.py): when, from which tool, "
+                   "to whom, and who acknowledged",
+    "type": "object",
+    "properties": {
+        "wall_time_s": _num("when the command was given [s since the epoch]"),
+        "command": {"type": "string"}, "tool": {"type": "string"}, "pid": {"type": "integer"},
+        "host": {"type": "string"}, "targets": {"type": "array", "items": {"type": "integer"}},
+        "broadcast": {"type": "boolean"}, "acknowledged": {"type": "array", "items": {"type": "integer"}},
+        "acks": {"type": "object"}, "ok": {"type": "boolean"},
+    },
+    "required": ["command"],
+}
+
 TOPICS = {  # topic -> schema
     "/mocap/frame": MOCAP_FRAME,
     "/tf": FRAME_TRANSFORMS,
     "/relay/packet": RELAY_PACKET,
     "/robot/telemetry": ROBOT_TELEMETRY,
     "/relay/status": RELAY_STATUS,
+    "/pack/operator": OPERATOR_COMMAND,
 }
 SCHEMAS = {t: s["title"] for t, s in TOPICS.items()}
 
@@ -462,6 +465,10 @@ class Recorder:
         self._pending.append((self._now(), _STATUS, status))
         if len(self._pending) >= self.max_pending:
             self.flush()
+
+    def operator(self, record):
+        """A pack command from the operator's log (host/fleet/oplog.py), written at once."""
+        self._write("/pack/operator", dict(record), self._now())
 
     def flush(self):
         """Encode and write what the relay handed over since the last flush. host.relay.relay.run

@@ -23,6 +23,7 @@ import socket
 import struct
 import time
 
+from host.fleet import oplog
 from host.relay.guard import RelayGuard
 from sim_harness.route import Route, RouteError
 from shared_algo import wire
@@ -136,7 +137,8 @@ class Relay:
 
     def _robot_field(self, rid):
         k = (getattr(self.cfg, "robot_index", None) or {}).get(rid)
-        return "robots[%d]" % k if k is not None else "robots[id %d]" % rid
+        table = getattr(self.cfg, "robots_table", "robots")  # a pack file's are [[robot]]
+        return "%s[%d]" % (table, k) if k is not None else "%s[id %d]" % (table, rid)
 
     def warn(self, text):
         """A warning: kept in self.warnings and shown on the next status line (repeats counted)."""
@@ -425,9 +427,11 @@ class Relay:
                             "aim": [self.state.goal_x, self.state.goal_y]}
         out["warnings"] += list(self.missing.values())
         shown = set(self.missing.values())
+        out["news"] = []  # the warnings among them that happened once (not conditions that last)
         for text, n in self._news.items():
             if not any(m in text for m in shown):  # a stop for a missing body: said above
-                out["warnings"].append(text if n == 1 else "%s (%d times)" % (text, n))
+                out["news"].append(text if n == 1 else "%s (%d times)" % (text, n))
+        out["warnings"] += out["news"]
         self._news = {}
         if self.frames and mocap_hz < self.cfg.min_mocap_hz:
             out["warnings"].append("mocap rate %.0f Hz is below %.0f Hz" % (mocap_hz, self.cfg.min_mocap_hz))
@@ -442,7 +446,8 @@ class Relay:
                 state = wire.STATE_NAMES[t["state"]] if isinstance(t["state"], int) else t["state"]
             out["robots"].append({"id": link.id, "packet_hz": hz, "sent": link.sent, "stops": link.stops,
                                   "telemetry_age_s": age, "stopped_for": link.stopped_for,
-                                  "missed": None if t is None else t["missed"], "state": state})
+                                  "missed": None if t is None else t["missed"],
+                                  "rejected": None if t is None else t["rejected"], "state": state})
             if self.pack_stop is None and link.stopped_for is None and self.frames and hz < self.cfg.min_packet_hz:
                 out["warnings"].append("robot %d: packet rate %.0f Hz is below %.0f Hz"
                                        % (link.id, hz, self.cfg.min_packet_hz))
@@ -524,12 +529,15 @@ def _tilt_deg(st):
 
 
 def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_poll_s=0.01,
-        stop=None):
+        stop=None, report=None, operator=None):
     """The relay's loop: poll the source, handle frames, drain telemetry, print the status
     line (and give it to the recorder, if any). Ends after duration_s (None: until
     KeyboardInterrupt), when a finite source says it has `finished`, or when stop() (checked
     between frames, so a frame and its packets are always handled and recorded whole) returns
-    something true; stops every robot on exit."""
+    something true; stops every robot on exit. report: a host.relay.status.Reporter, which
+    prints the short line and the warnings' starts and clears (None: status_line each time).
+    operator: a host.fleet.oplog.Tail, read with each status: the operator's pack commands,
+    printed and recorded."""
     t_end = None if duration_s is None else relay.now() + duration_s
     next_status = relay.now() + status_every_s
     body_names = getattr(source, "body_names", None)  # the bodies the system defines, if it says
@@ -555,7 +563,14 @@ def run(relay, source, duration_s=None, status_every_s=1.0, print_fn=print, max_
                 s = relay.status(status_every_s)
                 if relay.recorder is not None:
                     relay.recorder.status(s)
-                print_fn(status_line(s))
+                for rec in operator.poll() if operator is not None else ():
+                    if getattr(relay.recorder, "operator", None) is not None:
+                        relay.recorder.operator(rec)
+                    if report is not None:
+                        report.commands += 1
+                    print_fn(oplog.say(rec))
+                for line in (report.lines(s, status_every_s) if report is not None else [status_line(s)]):
+                    print_fn(line)
                 next_status += status_every_s
     finally:
         relay.stop_pack("relay ended")

@@ -659,8 +659,8 @@ def do_replay(args):
     if not (args.every_s > 0 and math.isfinite(args.every_s)):
         raise PackError("--every-s must be a number > 0, got %g" % args.every_s)
     if args.through == "sim":
-        relay_only = [f for f, on in (("--check", args.check), ("--send", args.send), ("--record", args.record))
-                      if on]
+        relay_only = [f for f, on in (("--check", args.check), ("--send", args.send), ("--record", args.record),
+                                      ("--live", getattr(args, "live", None) is not None)) if on]
         if relay_only:
             raise PackError("%s: only with --through relay (it compares the replayed packets with the recorded "
                             "ones; --through sim re-simulates and reports the differences)" % ", ".join(relay_only))
@@ -704,17 +704,22 @@ def do_replay(args):
     else:
         if cfg is None:
             raise PackError("--through relay needs --config PACK.toml (the pack key is never recorded)")
-        sock = rec = None
+        from host.live.server import LiveError  # noqa: PLC0415
+        sock = rec = live = None
         try:
             if args.record:
                 rec = Recorder(args.record, config=cfg)
+            if getattr(args, "live", None) is not None:  # the replayed relay's view, as `pack relay --live`
+                from host.live.feeds import RelayFeed, start  # noqa: PLC0415
+                live = start(args.live, "replay", print_fn=lambda line: print(line, flush=True))
+                rec = RelayFeed(live, rec)
             if args.send:
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 sock.bind((args.bind, 0))
                 sock.setblocking(False)
             summary = replay_through_relay(args.file, cfg, key, speed=args.speed, sock=sock, recorder=rec,
                                            print_fn=None if args.quiet else print)
-        except (ReplayError, MocapError, RecordingError) as e:
+        except (ReplayError, MocapError, RecordingError, LiveError) as e:
             raise PackError(str(e).removeprefix("replay: ")) from None
         except OSError as e:
             raise PackError("cannot send to the robots: %s" % e) from None
@@ -726,6 +731,8 @@ def do_replay(args):
                     rec.close()
                 except RecordingError as e:
                     print("pack: replay: --record: %s" % e, file=sys.stderr)
+            if live is not None:
+                live.close()
         c = summary["compare"]
         print("%s through the relay (%s mode, speed %g%s): %d frames, %d packets (recorded %d): "
               "%d identical, %d different, %d missing, %d extra"
@@ -768,6 +775,8 @@ def add_replay(p):
     p.add_argument("--send", action="store_true", help="--through relay: really send to the robots' addresses")
     p.add_argument("--bind", default="0.0.0.0", help="with --send: local address to send from")
     p.add_argument("--record", help="--through relay: record the replayed session to this MCAP file")
+    from host.live.server import add_live_flag  # noqa: PLC0415
+    add_live_flag(p)  # --through relay: the replayed relay's live view
     p.add_argument("--check", action="store_true", help="--through relay: exit 2 if any packet differs "
                    "(of a recording cut short: of the frames it holds)")
     p.add_argument("--every-s", type=float, default=1.0, help="--through sim: a table row every this many seconds")

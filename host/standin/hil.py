@@ -435,8 +435,7 @@ class Session:
                     e["result"] = wire.RESULT_NAMES[x[1]]
 
     def _world_velocity(self, i, w):
-        bx, by, _wz = self._omni.forward(w)
-        return omni.body_to_world(bx, by, self.headings[i])
+        return wheel_velocity(self._omni, w, self.headings[i])
 
     def displacement(self, i, now, span, dt):
         """Robot i's move over the tick that ended at `now` and lasted `span` wall seconds,
@@ -559,7 +558,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         "scenario": sc.name, "success": s["success"], "failures": s["failures"],
         "failure_notes": s["failure_notes"], "robots": N_AGENTS,
         "interpreter": interp, "mode": mode, "clock": clock, "world": world,
-        "settle_s": s["first_below_2deg_s"], "stays_below_s": s["settle_s"],
+        "first_below_s": s["first_below_2deg_s"], "stays_below_s": s["settle_s"],
+        "settle_s": s["settle_s"],  # settle = stays below (docs/RESULTS.md, "Two times")
         "final_tilt_deg": s["final_tilt_deg"], "goal_error_m": s["goal_error_m"],
         "max_residual_m": s["max_residual_m"], "compression_violations": s["compression_violations"],
         "horizon_s": n_steps * dt, "rate_hz": sc.rate_hz,
@@ -610,11 +610,18 @@ def _run_lockstep(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
         _end_tick(t, pack, new_ax, new_ay, metrics, trace, ses, on_tick)
 
 
+def wheel_velocity(wheels, speeds, heading):
+    """The world velocity (vx, vy) [m/s] of an agent whose three wheels turn at `speeds`
+    [rad/s] (a robot's telemetry), by the forward omniwheel kinematics (wheels: an omni.Omni)
+    and its heading [rad]."""
+    bx, by, _wz = wheels.forward(speeds)
+    return omni.body_to_world(bx, by, heading)
+
+
 def _take_wheels(ses, i, tel, wheels, pack, headings, dt, new_ax, new_ay):
     # robot i's telemetry: its wheel speeds, through the forward kinematics, move its agent
     ses.took(i, tel)
-    bx, by, _wz = wheels.forward(tel["wheels"])
-    vx, vy = omni.body_to_world(bx, by, headings[i])
+    vx, vy = wheel_velocity(wheels, tel["wheels"], headings[i])
     new_ax[i] = pack.ax[i] + vx * dt
     new_ay[i] = pack.ay[i] + vy * dt
 

@@ -20,22 +20,30 @@ def yaw_quaternion_motive(heading):
     return (0.0, math.sin(heading / 2.0), 0.0, math.cos(heading / 2.0))
 
 
-def bodies(sc, ax, ay, headings, nodes):
-    """Rigid bodies (id, name, position, quaternion) in Motive's axes for one instant."""
+def bodies(sc, ax, ay, headings, nodes, names=None):
+    """Rigid bodies (id, name, position, quaternion) in Motive's axes for one instant. names:
+    {"robots": [6 names], "corners": [3], "obstacles": [...]} (default robot<i>, corner<j>,
+    obstacle<k>), as a relay config names them."""
+    names = names or {}
+    robots = names.get("robots") or ["robot%d" % i for i in range(6)]
+    corners = names.get("corners") or ["corner%d" % j for j in range(3)]
+    obstacles = list(names.get("obstacles") or ())
     out = []
     for i in range(6):
-        out.append((i + 1, "robot%d" % i, to_motive(ax[i], ay[i], AGENT_BODY_Z), yaw_quaternion_motive(headings[i])))
+        out.append((i + 1, robots[i], to_motive(ax[i], ay[i], AGENT_BODY_Z), yaw_quaternion_motive(headings[i])))
     for j in range(3):
         x, y, z = nodes[j]
-        out.append((10 + j, "corner%d" % j, to_motive(x, y, z), (0.0, 0.0, 0.0, 1.0)))
+        out.append((10 + j, corners[j], to_motive(x, y, z), (0.0, 0.0, 0.0, 1.0)))
     for k, (x, y, r) in enumerate(sc.discs):
-        out.append((20 + k, "obstacle%d" % k, to_motive(x, y, 0.0), (0.0, 0.0, 0.0, 1.0)))
+        name = obstacles[k] if k < len(obstacles) else "obstacle%d" % k
+        out.append((20 + k, name, to_motive(x, y, 0.0), (0.0, 0.0, 0.0, 1.0)))
     return out
 
 
-def pack_bodies(sc, pack, headings):
+def pack_bodies(sc, pack, headings, names=None):
     """bodies() of a sim_harness.worlds.kinematics.Pack."""
-    return bodies(sc, pack.ax, pack.ay, headings, [(pack.nx[j], pack.ny[j], pack.nz[j]) for j in range(3)])
+    return bodies(sc, pack.ax, pack.ay, headings, [(pack.nx[j], pack.ny[j], pack.nz[j]) for j in range(3)],
+                  names)
 
 
 def trace_bodies_fn(run):

@@ -207,10 +207,12 @@ def fig7_search(g, seed=7, draws=FIG7_DRAWS):
 # --- drawing ------------------------------------------------------------------------------------
 
 RING_GAP_M = 0.012  # rings of dots drawn this far inside / outside the projection circle [m]
+GREY = "lightgrey"
+AGENT_EDGE, HIGHLIGHT_EDGE = "tab:blue", "tab:purple"
 
 
 def _colours(m, node, up, down):
-    return ["lightgrey" if s != "ok" else (up if m["dz"][k][node] > 0.0 else down)
+    return [GREY if s != "ok" else (up if m["dz"][k][node] > 0.0 else down)
             for k, s in enumerate(m["status"])]
 
 
@@ -221,42 +223,93 @@ def draw_ring(ax, m, node, up, down, offset):
     s = (m["radius_m"] + offset) / m["radius_m"]
     xs = [cx + s * (x - cx) for x in m["x"]]
     ys = [cy + s * (y - cy) for y in m["y"]]
-    face = ["none" if m["overlap"][k] and col != "lightgrey" else col for k, col in enumerate(cols)]
+    face = ["none" if m["overlap"][k] and col != GREY else col for k, col in enumerate(cols)]
     ax.scatter(xs, ys, s=14, facecolors=face, edgecolors=cols, linewidths=0.9, zorder=3)
 
 
+def label_positions(g, ax_, ay_, nodes):
+    """Where each agent's number goes: outside its footprint, on the side away from the load
+    centre, so that neither the rings of dots nor the footprint hide it."""
+    cx = sum(p[0] for p in nodes) / 3.0
+    cy = sum(p[1] for p in nodes) / 3.0
+    out = []
+    for i in range(N_AGENTS):
+        dx, dy = ax_[i] - cx, ay_[i] - cy
+        d = math.hypot(dx, dy) or 1.0
+        r = g["agent_radius_m"] + 2.2 * RING_GAP_M
+        out.append((ax_[i] + r * dx / d, ay_[i] + r * dy / d))
+    return out
+
+
 def draw_top(ax, g, ax_, ay_, nodes, title, highlight=()):
-    """Triangle, projection circles, agents (footprints, numbered)."""
+    """Triangle, projection circles, agents (footprints; numbers outside them)."""
     from matplotlib.patches import Circle
     xs = [p[0] for p in nodes] + [nodes[0][0]]
     ys = [p[1] for p in nodes] + [nodes[0][1]]
     ax.plot(xs, ys, color="black", lw=2)
-    for i in range(N_AGENTS):
+    for i, (lx, ly) in enumerate(label_positions(g, ax_, ay_, nodes)):
         j = node_of(i)
         r = math.hypot(ax_[i] - nodes[j][0], ay_[i] - nodes[j][1])
         ax.add_patch(Circle(nodes[j][:2], r, fill=False, ls=":", lw=0.8, color="grey"))
         ax.plot([ax_[i], nodes[j][0]], [ay_[i], nodes[j][1]], color="black", lw=0.6, alpha=0.5)
         ax.add_patch(Circle((ax_[i], ay_[i]), g["agent_radius_m"], fill=False,
                             lw=2.0 if i in highlight else 1.0,
-                            color="tab:purple" if i in highlight else "tab:blue"))
-        ax.annotate(str(i), (ax_[i], ay_[i]), ha="center", va="center", fontsize=9, weight="bold")
+                            color=HIGHLIGHT_EDGE if i in highlight else AGENT_EDGE))
+        ax.text(lx, ly, str(i), ha="center", va="center", fontsize=9, weight="bold", zorder=5,
+                color=HIGHLIGHT_EDGE if i in highlight else "black",
+                bbox=dict(boxstyle="circle,pad=0.15", fc="white", ec="none", alpha=0.85))
+    for j in range(3):
+        ax.text(nodes[j][0], nodes[j][1], "n%d" % j, fontsize=7, ha="left", va="bottom", color="dimgrey",
+                zorder=5)
     ax.set_aspect("equal")
+    ax.margins(0.08)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.25)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
 
 
+def key_handles(rings, highlight=None):
+    """The colour key: `rings` is [(colour, meaning)] for the dots; then grey, hollow and the
+    drawing's other marks."""
+    from matplotlib.lines import Line2D
+    dot = dict(ls="none", marker="o", ms=6)
+    h = [Line2D([], [], color=c, **dot, label=t) for c, t in rings]
+    h.append(Line2D([], [], color=GREY, **dot, label="grey: load cannot be assembled there, or blocked "
+                    "(singular posture)"))
+    h.append(Line2D([], [], mfc="none", mec="dimgrey", **dot, label="hollow: the placed agent's footprint "
+                    "overlaps another agent's"))
+    h.append(Line2D([], [], ls="none", marker="o", ms=11, mfc="none", mec=AGENT_EDGE,
+                    label="agent's footprint, number beside it"))
+    if highlight:
+        h.append(Line2D([], [], ls="none", marker="o", ms=11, mfc="none", mec=HIGHLIGHT_EDGE, mew=2,
+                        label=highlight))
+    h.append(Line2D([], [], color="black", lw=2, label="load triangle (nodes n0-n2, seen from above)"))
+    h.append(Line2D([], [], color="black", lw=0.6, alpha=0.5, label="rod, agent to its node"))
+    h.append(Line2D([], [], color="grey", ls=":", lw=0.8, label="circle an agent can stand on (its reach "
+                    "round its node)"))
+    return h
+
+
+def _pct(v):
+    return "-" if v is None else "%.0f%%" % (100 * v)
+
+
 def fig5_figure(results, path, title, dpi=100, mark_agent0=False):
     """results: [(g, (ax, ay, nodes), maps)] (one panel each): every agent's ring (green: the
     inward step lifts its node, red: lowers it, grey: cannot be assembled / blocked)."""
     import matplotlib.pyplot as plt
-    fig, axs = plt.subplots(1, len(results), figsize=(6.2 * len(results), 6.0))
+    fig, axs = plt.subplots(1, len(results), figsize=(6.2 * len(results), 7.4))
     for ax, (g, (ax_, ay_, nodes), maps) in zip(np.atleast_1d(axs), results):
-        fr = [summary(m)["lift_fraction"] for m in maps]
-        draw_top(ax, g, ax_, ay_, nodes, "%s: %s\ninward lifts on %s of the circle" % (
-            g["name"], title, ", ".join("%d: %.0f%%" % (i, 100 * f) for i, f in enumerate(fr))),
-            highlight=(0,) if mark_agent0 else ())
+        sm = [summary(m) for m in maps]
+        fr = [(s["lift_fraction"], s["lift_fraction_no_overlap"]) for s in sm]
+        if len(set(fr)) == 1:
+            lifts = "%s of the circle, every agent\n(%s where no footprints overlap)" % tuple(map(_pct, fr[0]))
+        else:
+            lifts = "agents 0-5: %s of the circle\n(where no footprints overlap: %s)" % (
+                ", ".join(_pct(a) for a, _ in fr), ", ".join(_pct(b) for _, b in fr))
+        draw_top(ax, g, ax_, ay_, nodes, "%s: %s\ninward lifts the node on %s" % (g["name"], title, lifts),
+                 highlight=(0,) if mark_agent0 else ())
         for m in maps:
             draw_ring(ax, m, m["node"], "tab:green", "tab:red", side_of(m["placed"]) * RING_GAP_M)
         if mark_agent0:
@@ -265,11 +318,18 @@ def fig5_figure(results, path, title, dpi=100, mark_agent0=False):
             ax.annotate("agent 0: inward %s its node (%+.2f mm per 2 mm)"
                         % ("lowers" if dz[j] < 0 else "lifts", 1e3 * dz[j]), (ax_[0], ay_[0]),
                         xytext=(0.02, 0.02), textcoords="axes fraction", fontsize=8,
-                        arrowprops=dict(arrowstyle="->", color="tab:purple"))
-    fig.suptitle("green: moving inward (towards the node's projection) lifts that agent's node; red: "
-                 "lowers it; grey: cannot be assembled or blocked (singular); hollow: footprints overlap",
-                 fontsize=8)
-    fig.tight_layout()
+                        arrowprops=dict(arrowstyle="->", color=HIGHLIGHT_EDGE))
+    fig.suptitle("Each dot: one place of an agent on its circle (every 5 deg; the even agent of a node just "
+                 "inside the circle, the odd one just outside),\ncoloured by what a 2 mm step of that agent "
+                 "towards its node's floor point does to its node; the other agents stay where drawn", fontsize=8)
+    key = key_handles([("tab:green", "green: the inward step lifts the agent's node"),
+                       ("tab:red", "red: it lowers the node")],
+                      "agent 0, which must move away to lift" if mark_agent0 else None)
+    fig.legend(handles=key, loc="lower center", bbox_to_anchor=(0.5, 0.03), ncol=3, fontsize=7, frameon=False)
+    fig.text(0.5, 0.008, "The percentages count every place where the load can be assembled; those in brackets "
+             "(the README's \"95%\" for Fig. 5, paper-sim) count only the places where no footprints overlap "
+             "(filled dots).", ha="center", fontsize=7)
+    fig.tight_layout(rect=(0, 0.14, 1, 0.93 if mark_agent0 else 0.95))
     save_png(fig, path, dpi)
 
 
@@ -277,18 +337,23 @@ def fig6_figure(results, path, dpi=100):
     """results: [(g, (ax, ay, nodes), maps, neighbour node)]: for each preset two panels (agent 0's
     partner placed around, then its neighbour across the edge)."""
     import matplotlib.pyplot as plt
-    fig, axs = plt.subplots(len(results), 2, figsize=(12, 6.0 * len(results)), squeeze=False)
+    fig, axs = plt.subplots(len(results), 2, figsize=(12, 6.0 * len(results) + 1.2), squeeze=False)
     for row, (g, (ax_, ay_, nodes), maps, nbn) in zip(axs, results):
         for ax, m in zip(row, maps):
             s0, s1 = summary(m), summary(m, nbn)
-            draw_top(ax, g, ax_, ay_, nodes, "%s: agent %d placed around node %d's circle, agent 0 steps in\n"
+            draw_top(ax, g, ax_, ay_, nodes, "%s: agent %d placed round node %d's circle, agent 0 steps in\n"
                      "node 0 rises (green) on %.0f%%; node %d rises (blue) on %.0f%%"
                      % (g["name"], m["placed"], m["node"], 100 * s0["lift_fraction"], nbn,
                         100 * s1["lift_fraction"]), highlight=(0, m["placed"]))
             draw_ring(ax, m, 0, "tab:green", "tab:red", -RING_GAP_M)
             draw_ring(ax, m, nbn, "tab:blue", "gold", RING_GAP_M)
-    fig.suptitle("Fig. 6: inner ring: agent 0's node (green up, red down); outer ring: the "
-                 "neighbouring node (blue up, yellow down); grey: cannot be assembled or blocked; "
-                 "hollow: footprints overlap", fontsize=8)
-    fig.tight_layout()
+    fig.suptitle("Fig. 6: each dot is one place of the placed agent (every 5 deg round its circle); agent 0 "
+                 "stays put and steps 2 mm towards node 0's floor point.\nInner ring: what node 0 does; "
+                 "outer ring: what the neighbouring node does", fontsize=8)
+    key = key_handles([("tab:green", "inner ring, green: node 0 rises"), ("tab:red", "inner ring, red: node 0 falls"),
+                       ("tab:blue", "outer ring, blue: the neighbouring node rises"),
+                       ("gold", "outer ring, yellow: the neighbouring node falls")],
+                      "agent 0 (steps in) and the placed agent (where the rings are)")
+    fig.legend(handles=key, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
     save_png(fig, path, dpi)

@@ -8,7 +8,7 @@ one command, with its numbers in DIR/figures.json (docs/RESULTS.md sets them bes
     fig7_move_away.png       Fig. 7: a placement where agent 0 must move AWAY to lift its node
     sec4b_error_bound.png    Sec. IV.B: the error bound, formula against the simulator
     fig8_obstacle_course.png Fig. 8: carrying the load past obstacles to the goal
-    fig9_settle_histogram.png Fig. 9: time to below 2 degrees, one panel per controller
+    fig9_settle_histogram.png Fig. 9: time to FIRST get below 2 degrees, one panel per controller
 
 The paper's agent k is our agent k - 1 (agents 2j and 2j + 1 hold node j).
 """
@@ -113,8 +113,9 @@ def make_fig8(out, scenario="obstacle-course"):
     return s
 
 
-def make_fig9(out, trials, seed, workers=None, progress=False):
+def make_fig9(out, trials, seed, workers=None, progress=False, engine=None, journal=None):
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from sim_harness.figures import theory as fig_theory
     from sim_harness.studies import montecarlo
@@ -124,9 +125,10 @@ def make_fig9(out, trials, seed, workers=None, progress=False):
     num, data = {}, {}
     for name in names:
         sc = montecarlo.study_scenario(controller=name, seed=seed)
-        rep, results = montecarlo.run_study(sc, trials, seed, workers=workers, progress=progress)
+        rep, results = montecarlo.run_study(sc, trials, seed, workers=workers, progress=progress,
+                                            engine=engine, journal=journal)
         data[name] = [s["first_below_2deg_s"] for s in results if s["first_below_2deg_s"] is not None]
-        num[name] = {k: rep[k] for k in ("trials", "success_rate", "below_2deg_rate", "settle_s",
+        num[name] = {k: rep[k] for k in ("trials", "success_rate", "below_2deg_rate", "first_below_s",
                                          "stays_below_s", "failures", "final_tilt_deg", "max_residual_m",
                                          "node_jumps", "wall_s", "horizon_s", "tilt_deg", "preset")}
     g = geometry("paper-sim")
@@ -138,33 +140,43 @@ def make_fig9(out, trials, seed, workers=None, progress=False):
     hi = max(every) if every else 1.0
     width = tick * max(1, round((hi - lo) / tick / 30))
     edges = [lo - tick / 2 + k * width for k in range(int((hi - lo) / width) + 2)]
-    fig, axs = plt.subplots(len(names), 1, figsize=(7, 1.9 * len(names) + 1.0), sharex=True, squeeze=False)
+    fig, axs = plt.subplots(len(names), 1, figsize=(8.6, 1.9 * len(names) + 1.0), sharex=True, squeeze=False)
     for ax, name in zip(axs[:, 0], names):
-        t, s = data[name], num[name]["settle_s"]
-        ax.hist(t, bins=edges, color="tab:blue", alpha=0.8)
+        t, s = data[name], num[name]["first_below_s"]
+        ax.hist(t, bins=edges, color="tab:blue", alpha=0.8, label="trials per %.0f ms bin" % (1e3 * width))
         if s["n"]:
-            ax.axvline(s["median"], color="black", ls="--", lw=1)
-        ax.set_title("%s: %d trials, %d below %g deg; median %s s, p95 %s s, max %s s" % (
+            ax.axvline(s["median"], color="black", ls="--", lw=1, label="median %.2f s" % s["median"])
+            ax.axvline(s["p95"], color="tab:red", ls=":", lw=1, label="p95 %.2f s" % s["p95"])
+        ax.set_title("%s: %d trials, %d got below %g deg; max %s s" % (
             name, num[name]["trials"], len(t), TILT_BOUND_DEG,
-            *("%.2f" % s[k] if s[k] is not None else "-" for k in ("median", "p95", "max"))), fontsize=9)
+            "%.2f" % s["max"] if s["max"] is not None else "-"), fontsize=9)
         ax.set_ylabel("trials")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # trial counts: whole numbers
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))  # off the bars
         ax.grid(alpha=0.3)
-    axs[-1, 0].set_xlabel("time from a 10 deg tilt to below %g deg [s] (paper-sim, 50 Hz)" % TILT_BOUND_DEG)
+    axs[-1, 0].set_xlabel("time from a 10 deg tilt to the FIRST tick below %g deg [s] (paper-sim, 50 Hz)"
+                          % TILT_BOUND_DEG)
+    fig.suptitle("Fig. 9: time to first get below %g deg (not the time it stays below from: "
+                 "figures.json's stays_below_s)" % TILT_BOUND_DEG, fontsize=8)
     fig.tight_layout()
     fig_theory.save_png(fig, out / "fig9_settle_histogram.png", DPI)
     return num
 
 
-def generate(out, trials=200, seed=1, workers=None, only=None, progress=False, log=print):
-    """Write the figures (all, or those named in `only`) and DIR/figures.json; returns the numbers."""
+def generate(out, trials=200, seed=1, workers=None, only=None, progress=False, log=print, engine=None,
+             journal=None):
+    """Write the figures (all, or those named in `only`) and DIR/figures.json; returns the numbers.
+    engine, journal: Fig. 9's studies on a cluster engine, with a results file (montecarlo.run_study)."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = {"fig3": lambda: make_fig3(out), "sec3b": lambda: make_sec3b(out),
             "fig5": lambda: make_fig5(out), "fig6": lambda: make_fig6(out),
             "fig7": lambda: make_fig7(out), "bound": lambda: make_bound(out),
             "fig8": lambda: make_fig8(out),
-            "fig9": lambda: make_fig9(out, trials, seed, workers, progress)}
+            "fig9": lambda: make_fig9(out, trials, seed, workers, progress, engine, journal)}
     numbers = {"trials": trials, "seed": seed, "wall_s": {}}
+    if engine is not None:
+        numbers.update(engine.describe())
     for name in FIGURES:
         if only and name not in only:
             continue
@@ -200,8 +212,9 @@ def headline(n):
                                                   for s, m in b["simulator"].items())))
     if "fig9" in n:
         for c, v in n["fig9"].items():
-            if not c.startswith("_") and v["settle_s"]["n"]:
-                out.append("Fig. 9 %s: median %.2f s, p95 %.2f s, max %.2f s, below 2 deg %.1f%%"
-                           % (c, v["settle_s"]["median"], v["settle_s"]["p95"], v["settle_s"]["max"],
+            b = v.get("first_below_s", v.get("settle_s")) if not c.startswith("_") else None
+            if b and b["n"]:  # (figures.json before the settle rename: settle_s)
+                out.append("Fig. 9 %s: first below 2 deg median %.2f s, p95 %.2f s, max %.2f s, below 2 deg %.1f%%"
+                           % (c, b["median"], b["p95"], b["max"],
                               100 * v["below_2deg_rate"]))
     return out

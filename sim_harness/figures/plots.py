@@ -1,5 +1,10 @@
-"""Figures: a run (top view with paths, obstacles, goal and the load; tilt versus time) and the
-settle-time histogram of a Monte-Carlo study (the paper's Fig. 9)."""
+"""Figures: a run (top view with paths, obstacles, goal and the load; tilt versus time with the
+times that matter marked) and the histogram of a Monte-Carlo study's time to first get below
+2 degrees (the paper's Fig. 9).
+
+Words: "first below" is the first tick at which the tilt is under TILT_BOUND_DEG; "settle" (and
+"stays below") is the time after which it stays under it to the end of the run
+(metrics.Metrics.settle_s). docs/RESULTS.md, "Two times"."""
 
 import math
 
@@ -7,11 +12,17 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.patches import Circle, Polygon  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
-from sim_harness.metrics import TILT_BOUND_DEG  # noqa: E402
+from shared_algo.params import N_AGENTS, side_of  # noqa: E402
+from shared_algo.sensing import inside_polygon, nearest_on_polygon  # noqa: E402
+from sim_harness.metrics import FALL_TILT_DEG, TILT_BOUND_DEG  # noqa: E402
 
 AGENT_COLOURS = ["tab:blue", "tab:cyan", "tab:green", "tab:olive", "tab:purple", "tab:pink"]
+OBSTACLE_COLOUR = "tab:red"
+FAULTS = ("controller_not_finite",)  # kinds that stop the run where they happen
 
 
 def _load_triangle(ax, nodes, **kw):
@@ -20,58 +31,148 @@ def _load_triangle(ax, nodes, **kw):
     ax.plot(xs, ys, **kw)
 
 
+def _collides(sc, radius, a):
+    for i in range(N_AGENTS):
+        xi, yi = a[2 * i], a[2 * i + 1]
+        for k in range(i + 1, N_AGENTS):
+            if math.hypot(a[2 * k] - xi, a[2 * k + 1] - yi) < 2.0 * radius:
+                return True
+        for ox, oy, orad in sc.discs:
+            if math.hypot(xi - ox, yi - oy) < orad + radius:
+                return True
+        for poly in sc.polygons:
+            qx, qy = nearest_on_polygon(xi, yi, poly)
+            if inside_polygon(xi, yi, poly) or math.hypot(xi - qx, yi - qy) < radius:
+                return True
+    return False
+
+
+def _falls(tilt, a, n):
+    if tilt > FALL_TILT_DEG:
+        return True
+    cx, cy = (n[0] + n[3] + n[6]) / 3.0, (n[1] + n[4] + n[7]) / 3.0
+    for i in range(N_AGENTS):
+        j = i >> 1
+        ux, uy = n[3 * j] - cx, n[3 * j + 1] - cy
+        if side_of(i) * (ux * (a[2 * i + 1] - cy) - uy * (a[2 * i] - cx)) < 0.0:
+            return True
+    return False
+
+
+def failure_times(run):
+    """[(kind, t [s], how)] for each failure of a recorded run: when it happened, read from the
+    trace with the tests metrics.Metrics uses (collision, load_would_fall), the stall detector's
+    start (stalled), or the end of the run for the kinds judged there (never below, goal not
+    reached, a fault that stopped the run) and those the trace cannot time."""
+    m, tr, sc = run.metrics, run.trace, run.scenario
+    radius = sc.geometry["agent_radius_m"]
+    end = tr.t[-1] if tr.t else m.t_end
+    out = []
+    for kind in m.failures():
+        t, how = end, "at the end of the run"
+        if kind == "collision":
+            t = next((tt for tt, a in zip(tr.t, tr.agents) if _collides(sc, radius, a)), end)
+            how = "first overlap"
+        elif kind == "load_would_fall":
+            t = next((tt for tt, tl, a, n in zip(tr.t, tr.tilt, tr.agents, tr.nodes) if _falls(tl, a, n)), end)
+            how = "first crossing of the Fig. 10 line or tilt over %g deg" % FALL_TILT_DEG
+        elif kind == "stalled" and m.stalled_since_s is not None:
+            t, how = m.stalled_since_s, "no progress since"
+        elif kind in FAULTS or (m.fault is not None and kind == m.fault[0]):
+            how = "the run stopped here"
+        out.append((kind, t, how))
+    return out
+
+
 def run_figure(run, path):
     """Top view (with the planned route, if any) and tilt-versus-time of a recorded run, written
-    to `path` (PNG)."""
+    to `path` (PNG). Every mark is in a legend; the tilt panel marks the first time below the
+    bound, the time it stays below from, the time the goal is reached, and each failure's time."""
     sc, tr, m = run.scenario, run.trace, run.metrics
-    fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1.3, 1]})
+    fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 6.2), gridspec_kw={"width_ratios": [1.3, 1]})
     for x, y, r in sc.discs:
-        top.add_patch(Circle((x, y), r, color="tab:red", alpha=0.6))
+        top.add_patch(Circle((x, y), r, color=OBSTACLE_COLOUR, alpha=0.6))
     for poly in sc.polygons:
-        top.add_patch(Polygon(poly, closed=True, color="tab:red", alpha=0.6))
+        top.add_patch(Polygon(poly, closed=True, color=OBSTACLE_COLOUR, alpha=0.6))
     radius = sc.geometry["agent_radius_m"]
+    handles = []
     for i in range(6):
         xs = [a[2 * i] for a in tr.agents]
         ys = [a[2 * i + 1] for a in tr.agents]
-        top.plot(xs, ys, color=AGENT_COLOURS[i], lw=1, label="agent %d" % i)
+        h, = top.plot(xs, ys, color=AGENT_COLOURS[i], lw=1, label="agent %d's path" % i)
+        handles.append(h)
         top.add_patch(Circle((xs[-1], ys[-1]), radius, fill=False, color=AGENT_COLOURS[i]))
         top.add_patch(Circle((xs[0], ys[0]), radius, fill=False, ls=":", color=AGENT_COLOURS[i]))
-    _load_triangle(top, tr.nodes[0], color="grey", ls=":", lw=1.5, label="load at start")
-    _load_triangle(top, tr.nodes[-1], color="black", lw=2, label="load at end")
+    handles.append(Line2D([], [], ls="none", marker="o", ms=9, mfc="none", mec="dimgrey", mew=1,
+                          label="agent at start (dotted circle: footprint)"))
+    handles.append(Line2D([], [], ls="none", marker="o", ms=9, mfc="none", mec="dimgrey", mew=2,
+                          label="agent at end (solid circle)"))
+    if sc.discs or sc.polygons:
+        handles.append(Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="floor obstacle"))
+    _load_triangle(top, tr.nodes[0], color="grey", ls=":", lw=1.5)
+    handles.append(Line2D([], [], color="grey", ls=":", lw=1.5, label="load at start (triangle of its nodes)"))
+    _load_triangle(top, tr.nodes[-1], color="black", lw=2)
+    handles.append(Line2D([], [], color="black", lw=2, label="load at end"))
     cx = [(n[0] + n[3] + n[6]) / 3 for n in tr.nodes]
     cy = [(n[1] + n[4] + n[7]) / 3 for n in tr.nodes]
-    top.plot(cx, cy, color="black", lw=0.8, ls="--", label="load centre")
+    h, = top.plot(cx, cy, color="black", lw=0.8, ls="--", label="load centre's path")
+    handles.append(h)
     route = run.route
     if route is not None and route.routed:
-        top.plot([p[0] for p in route.path], [p[1] for p in route.path], color="tab:green", lw=1, ls=":",
-                 label="route (round %d)" % route.routed)
+        h, = top.plot([p[0] for p in route.path], [p[1] for p in route.path], color="tab:green", lw=1.5,
+                      ls=(0, (1, 2)), label="planned route for the load centre (round %d)" % route.routed)
+        handles.append(h)
     gx, gy = m.goal
-    top.plot([gx], [gy], marker="*", ms=18, color="tab:green", ls="none", label="goal")
+    h, = top.plot([gx], [gy], marker="*", ms=18, color="tab:green", ls="none", label="goal")
+    handles.append(h)
     top.set_aspect("equal")
     top.set_xlabel("x [m]")
     top.set_ylabel("y [m]")
     top.set_title("%s: top view" % sc.name)
-    top.legend(fontsize=7, loc="best")
+    # below the axes, never over the start triangle or a path
+    top.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3,
+               frameon=False)
     top.grid(alpha=0.3)
-    tilt.plot(tr.t, tr.tilt, color="black")
-    tilt.axhline(TILT_BOUND_DEG, color="tab:red", ls="--", lw=1, label="%g deg" % TILT_BOUND_DEG)
+    tilt.plot(tr.t, tr.tilt, color="black", label="tilt")
+    tilt.axhline(TILT_BOUND_DEG, color="tab:red", ls="--", lw=1, label="%g deg bound" % TILT_BOUND_DEG)
     if m.first_below_s is not None:
-        tilt.axvline(m.first_below_s, color="tab:green", ls=":", lw=1,
-                     label="first below: %.2f s" % m.first_below_s)
+        tilt.axvline(m.first_below_s, color="tab:green", ls=":", lw=1.2,
+                     label="first below %g deg: %.2f s" % (TILT_BOUND_DEG, m.first_below_s))
+    if m.settle_s is not None:
+        tilt.axvline(m.settle_s, color="tab:blue", ls="-.", lw=1.2,
+                     label="stays below %g deg from %.2f s (settled)" % (TILT_BOUND_DEG, m.settle_s))
+    else:
+        tilt.plot([], [], ls="none", label="never stays below %g deg" % TILT_BOUND_DEG)
+    if m.has_goal:
+        if m.goal_reached_s is not None:
+            tilt.axvline(m.goal_reached_s, color="tab:olive", ls="-", lw=1.5,
+                         label="goal reached (within %g cm): %.1f s" % (100 * m.goal_tol, m.goal_reached_s))
+        else:
+            tilt.plot([], [], ls="none", label="goal not reached (%.2f m short)" % m.goal_error_m)
+    for kind, t, how in failure_times(run):
+        tilt.axvline(t, color="tab:red", ls="-", lw=2, alpha=0.7,
+                     label="FAILED %s: %.2f s (%s)" % (kind, t, how))
     tilt.set_xlabel("time [s]")
     tilt.set_ylabel("tilt of the load normal [deg]")
-    tilt.set_title("tilt (%s controller)" % run.controllers[0].name)
-    tilt.legend()
+    tilt.set_title("tilt (%s controller): %s" % (run.controllers[0].name,
+                                                 "success" if not m.failures() else "FAILED"))
+    tilt.legend(fontsize=7, loc="upper right")
     tilt.grid(alpha=0.3)
-    fig.tight_layout()
+    fails = m.failures()
+    if fails:
+        from sim_harness.failures import EXPLAIN
+        fig.text(0.01, 0.005, "\n".join("%s: %s" % (k, EXPLAIN[k][0]) if k in EXPLAIN else k for k in fails),
+                 fontsize=7, color="tab:red", va="bottom", wrap=True)
+    fig.tight_layout(rect=(0, 0.03 * len(fails), 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def settle_histogram(studies, path, tick_s=0.02, bins=30):
-    """Fig. 9: histogram of the time to first get below 2 degrees. `studies` maps a label to a
-    list of per-trial summaries; bin edges fall between whole control ticks of `tick_s`."""
+def first_below_histogram(studies, path, tick_s=0.02, bins=30):
+    """Histogram of the time to FIRST get below 2 degrees (the paper's Fig. 9), with each study's
+    median as a line. `studies` maps a label to a list of per-trial summaries; bin edges fall
+    between whole control ticks of `tick_s`. The y axis counts trials (whole numbers)."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     every = [s["first_below_2deg_s"] for r in studies.values() for s in r if s["first_below_2deg_s"] is not None]
     if every:
@@ -82,14 +183,88 @@ def settle_histogram(studies, path, tick_s=0.02, bins=30):
     for label, results in studies.items():
         times = [s["first_below_2deg_s"] for s in results if s["first_below_2deg_s"] is not None]
         missed = len(results) - len(times)
-        ax.hist(times, bins=bins, alpha=0.6,
-                label="%s (%d trials%s)" % (label, len(results), ", %d never" % missed if missed else ""))
-    ax.set_xlabel("time to tilt below %g deg [s]" % TILT_BOUND_DEG)
+        _, _, patches = ax.hist(times, bins=bins, alpha=0.6,
+                                label="%s (%d trials%s)" % (label, len(results), ", %d never" % missed if missed else ""))
+        if times:
+            med = sorted(times)[len(times) // 2] if len(times) % 2 else \
+                0.5 * (sorted(times)[len(times) // 2 - 1] + sorted(times)[len(times) // 2])
+            ax.axvline(med, color=patches[0].get_facecolor()[:3], ls="--", lw=1.2,
+                       label="%s median: %.2f s" % (label, med))
+    ax.set_xlabel("time to FIRST get below %g deg [s] (each trial's first tick below)" % TILT_BOUND_DEG)
     ax.set_ylabel("trials")
-    ax.set_title("Settle time from a tilted start (Fig. 9)")
-    ax.legend()
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_title("Time to first get below %g deg from a tilted start (Fig. 9)" % TILT_BOUND_DEG)
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+settle_histogram = first_below_histogram  # the old name (it always showed the first time below)
+
+
+def compare_figure(rep, path):
+    """`pack compare --plot`: the grid at a glance. One panel per placement; x: height noise,
+    y: each cell's median time to first get below 2 deg (log scale); one colour per controller,
+    one line style per packet loss; the oracle (the ratios' yardstick) in black and thicker.
+    A cell whose median trial never got below is drawn as a hollow triangle at the horizon."""
+    placements = list(dict.fromkeys(c["placement"] for c in rep["cells"]))
+    losses = sorted(set(c["loss"] for c in rep["cells"]))
+    styles = ["-", "--", ":", "-."]
+    marks = ["o", "s", "^", "D"]
+    palette = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan"]
+    others = [c for c in rep["controllers"] if c != "oracle"]
+    colours = {c: palette[k % len(palette)] for k, c in enumerate(others)}
+    colours["oracle"] = "black"
+    horizon = rep["horizon_s"]
+    fig, axs = plt.subplots(1, len(placements), figsize=(5.4 * len(placements), 5.2), squeeze=False,
+                            sharey=True)
+    never = False
+    for ax, place in zip(axs[0], placements):
+        for c in rep["controllers"]:
+            for k, loss in enumerate(losses):
+                cells = sorted((x for x in rep["cells"] if x["placement"] == place and x["controller"] == c
+                                and x["loss"] == loss), key=lambda x: x["noise_mm"])
+                got = [x for x in cells if x["below_2deg_s"]["median"] is not None]
+                if got:
+                    ax.plot([x["noise_mm"] for x in got], [x["below_2deg_s"]["median"] for x in got],
+                            color=colours[c], ls=styles[k % len(styles)], marker=marks[k % len(marks)], ms=5,
+                            lw=2.4 if c == "oracle" else 1.4,
+                            label="%s, loss %g%s" % (c, loss, " (the ratios' yardstick)" if c == "oracle" else ""))
+                missing = [x for x in cells if x["below_2deg_s"]["median"] is None]
+                if missing:
+                    never = True
+                    ax.plot([x["noise_mm"] for x in missing], [horizon] * len(missing), ls="none", marker="^",
+                            ms=9, mfc="none", mec=colours[c], mew=1.5)
+        ax.set_yscale("log")
+        ax.set_xticks(sorted(set(c["noise_mm"] for c in rep["cells"])))
+        ax.set_xlabel("height noise, std [mm]")
+        ax.set_title("placement %s" % place, fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+    lo, hi = axs[0, 0].get_ylim()
+    ticks = [t for t in (0.1, 0.2, 0.3, 0.5, 1, 2, 3, 5, 10, 20, 50, 100, 200, 500) if lo <= t <= hi]
+    for ax in axs[0]:
+        ax.set_yticks(ticks, ["%g" % t for t in ticks])
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    axs[0, 0].set_ylabel("median time to first get below %g deg [s] (log scale)" % rep["tilt_bound_deg"])
+    handles, labels = [], []
+    for ax in axs[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if never:
+        handles.append(Line2D([], [], ls="none", marker="^", ms=9, mfc="none", mec="dimgrey", mew=1.5))
+        labels.append("median trial never below %g deg: drawn at the %g s horizon" % (rep["tilt_bound_deg"], horizon))
+    fig.legend(handles, labels, loc="lower center", ncol=min(3, len(handles)), fontsize=7,
+               title="controller, packet loss", title_fontsize=7, frameon=False)
+    fig.suptitle("pack compare: median time to first get below %g deg per cell (%d trials each, seed %d, %s, "
+                 "%g deg start tilt)" % (rep["tilt_bound_deg"], rep["trials"], rep["seed"], rep["preset"],
+                                         rep["tilt_deg"]), fontsize=9)
+    rows = (len(handles) + 2) // 3
+    fig.tight_layout(rect=(0, 0.05 + 0.035 * rows, 1, 1))
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

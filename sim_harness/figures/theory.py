@@ -56,13 +56,19 @@ def draw_posture(ax, c, g, title, side=False):
     tri = np.vstack([nodes, nodes[:1]])
     ax.plot(tri[:, 0], tri[:, k], color="black", lw=2)
     z0 = g["joint_z_m"]
+    spots = {}  # agents drawn at the same point (the side view stacks them) share one label
     for i in range(N_AGENTS):
         j = node_of(i)
         a = (agents[i, 0], agents[i, 1] if not side else z0)
         ax.plot([a[0], nodes[j, 0]], [a[1], nodes[j, k]], color="tab:blue" if side_of(i) < 0 else
                 "tab:orange", lw=1.2)
         ax.plot(*a, "o", ms=7, color="tab:blue" if side_of(i) < 0 else "tab:orange")
-        ax.annotate(str(i), a, textcoords="offset points", xytext=(4, 4), fontsize=7)
+        spots.setdefault((round(a[0], 3), round(a[1], 3)), []).append(i)
+    for (x, y), who in spots.items():
+        ax.annotate("agent%s %s" % ("s" if len(who) > 1 else "", " & ".join(map(str, who))), (x, y),
+                    textcoords="offset points", xytext=(0, -11 if side else 6), ha="center", fontsize=7,
+                    bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8))
+    ax.margins(0.1, 0.25 if side else 0.1)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
@@ -76,7 +82,13 @@ def fig3_figure(g, numbers, path, dpi=100):
     draw_posture(axs[0, 0], cspace.singular_posture(g, 0.0), g,
                  "singular posture (alpha = 0): top view; cond(J1) = %.1e"
                  % numbers["paths"][0.0]["singular"]["J1"])
-    draw_posture(axs[1, 0], cspace.singular_posture(g, 0.0), g, "side view", side=True)
+    draw_posture(axs[1, 0], cspace.singular_posture(g, 0.0), g, "side view (alpha = 0)", side=True)
+    from matplotlib.lines import Line2D
+    axs[1, 0].legend(handles=[
+        Line2D([], [], color="tab:blue", marker="o", label="agents 0, 2, 4 and their rods (clockwise of the radial line)"),
+        Line2D([], [], color="tab:orange", marker="o", label="agents 1, 3, 5 and their rods"),
+        Line2D([], [], color="black", lw=2, label="load triangle")], fontsize=7, loc="lower center",
+        bbox_to_anchor=(0.5, 1.15))  # in the space above the side view, off every posture
     draw_posture(axs[0, 1], cspace.singular_posture(g, 30.0), g,
                  "reachable singular posture (alpha = 30): cond(J1) = %.1e"
                  % numbers["paths"][30.0]["singular"]["J1"])
@@ -87,10 +99,13 @@ def fig3_figure(g, numbers, path, dpi=100):
         ax.loglog(d, p["J1"][:-1], ls, color="tab:red", label="cond(J1), alpha = %g" % a)
         ax.loglog(d, p["G"][:-1], ls, color="tab:green", label="cond(grad G, 9x21), alpha = %g" % a)
     nom = numbers["nominal"]["J1"]
-    ax.plot([1.0], [nom], "ko")
-    ax.annotate("nominal: %.2f" % nom, (1.0, nom), textcoords="offset points", xytext=(8, 8))
+    ax.plot([1.0], [nom], "ko", label="nominal posture: cond(J1) %.2f" % nom)
     ax.invert_xaxis()
-    ax.set_xlabel("1 - t along the path (1: nominal, 0: the singular posture)")
+    # ticks named by t, the fraction of the way from the nominal posture (0) to the singular one (1)
+    ticks = [1.0, 1e-1, 1e-2, 1e-4, 1e-6, 1e-8]
+    ax.set_xticks(ticks, ["0\n(nominal)", "0.9", "0.99", "0.9999", "1 - 1e-6", "1 - 1e-8"], fontsize=7)
+    ax.xaxis.set_minor_formatter(plt.NullFormatter())
+    ax.set_xlabel("t along the path: 0 nominal, 1 singular (log scale of 1 - t)", fontsize=8)
     ax.set_ylabel("condition number")
     ax.set_title("cond(J1) (Eq. 2) from nominal towards singular, %s\nat t = 1: %.1e (alpha 0), %.1e "
                  "(alpha 30)" % (g["name"], numbers["paths"][0.0]["J1"][-1], numbers["paths"][30.0]["J1"][-1]),
@@ -122,36 +137,44 @@ def section_3b_figure(g, numbers, path, dpi=100):
     import matplotlib.pyplot as plt
     c = cspace.nominal_configuration(g)
     fig, (top, bars) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1.1, 1]})
-    draw_posture(top, c, g, "Sec. III.B at the nominal posture (%s): agent and node velocities "
-                 "(x, y; node v_z in labels)" % g["name"])
+    draw_posture(top, c, g, "Sec. III.B at the nominal posture (%s): velocities of the agents and nodes\n"
+                 "(arrows: x, y; the nodes' vertical speeds in the box)" % g["name"])
     agents, nodes = cspace.unpack(c)
     scale = 0.08  # m of arrow per unit of velocity
-    styles = (("KG_cap_A", "tab:green", "projected on K_G ∩ A"), ("eq4_KG", "tab:purple", "plain Eq. 4 on K_G"))
+    styles = (("KG_cap_A", "tab:green", "agents 0-2 kept at 1 : 2 : 3, agents 3-5 still"),
+              ("eq4_KG", "tab:purple", "nearest motion the rig allows (plain projection)"))
     for name, colour, label in styles:
         va, vn = np.array(numbers[name]["agents"]), np.array(numbers[name]["nodes"])
         top.quiver(np.r_[agents[:, 0], nodes[:, 0]], np.r_[agents[:, 1], nodes[:, 1]],
                    np.r_[va[:, 0], vn[:, 0]] * scale, np.r_[va[:, 1], vn[:, 1]] * scale, color=colour,
                    angles="xy", scale_units="xy", scale=1, width=0.004, label=label)
-    for j in range(3):
-        top.annotate("v_z %.2f / %.2f" % (numbers["KG_cap_A"]["nodes"][j][2], numbers["eq4_KG"]["nodes"][j][2]),
-                     nodes[j, :2], textcoords="offset points", xytext=(-30, -14), fontsize=7)
-    top.set_xlim(-0.45, 0.75)
-    top.legend(fontsize=8, loc="lower left")
+    cx, cy = nodes[:, 0].mean(), nodes[:, 1].mean()
+    for j in range(3):  # node names inside the triangle (empty there), the speeds in one box
+        at = nodes[j, :2] + 0.45 * (np.array([cx, cy]) - nodes[j, :2])
+        top.text(at[0], at[1], "node %d" % j, fontsize=7, ha="center", va="center", color="dimgrey")
+    top.text(0.98, 0.98, "nodes' vertical speed\n(green / purple)\n" + "\n".join(
+        "node %d: %.2f / %.2f" % (j, numbers["KG_cap_A"]["nodes"][j][2], numbers["eq4_KG"]["nodes"][j][2])
+        for j in range(3)), transform=top.transAxes, fontsize=7, ha="right", va="top",
+        bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="lightgrey"))
+    top.set_xlim(-0.5, 0.8)
+    top.set_ylim(-0.72, 0.6)  # room for the legend below agent 5
+    top.legend(fontsize=7, loc="lower right", title="velocity (per unit of the desired motion)", title_fontsize=7)
     x = np.arange(N_AGENTS)
     w = 0.2
     for k, (name, colour, label) in enumerate(styles):
         va = np.array(numbers[name]["agents"])
-        bars.bar(x + (2 * k - 1.5) * w, va[:, 0], w, color=colour, label=label + ": v_x")
+        bars.bar(x + (2 * k - 1.5) * w, va[:, 0], w, color=colour, label=label + ": x speed")
         bars.bar(x + (2 * k - 0.5) * w, va[:, 1], w, color=colour, alpha=0.35, hatch="//",
-                 label=label + ": v_y")
+                 label=label + ": y speed")
     ref = numbers["KG_cap_A"]["agents"][0][0]
-    bars.plot(x[:3] - 1.5 * w, cspace.BETA1[[0, 2, 4]] * ref, "k_", ms=16, mew=2, label="1 : 2 : 3")
+    bars.plot(x[:3] - 1.5 * w, cspace.BETA1[[0, 2, 4]] * ref, "k_", ms=16, mew=2, label="asked for: 1 : 2 : 3 (scaled to agent 0)")
     bars.set_xticks(x, ["agent %d" % i for i in x], fontsize=8)
-    bars.set_ylabel("agent velocity per unit of v_d")
+    bars.set_ylabel("agent velocity per unit of the desired motion")
     r = numbers["eq4_KG"]["speed_ratio"]
-    bars.set_title("speeds 1 : 2 : 3 on K_G ∩ A; plain Eq. 4: 1 : %.2f : %.2f, agents 3-5 move" % (r[1], r[2]),
-                   fontsize=9)
-    bars.legend(fontsize=7)
+    bars.set_title("green: speeds 1 : 2 : 3 kept; purple: 1 : %.2f : %.2f, and agents 3-5 move"
+                   % (r[1], r[2]), fontsize=9)
+    bars.set_ylim(top=1.45 * bars.get_ylim()[1])  # room for the key above the bars
+    bars.legend(fontsize=7, loc="upper right")
     bars.grid(alpha=0.3)
     fig.tight_layout()
     save_png(fig, path, dpi)

@@ -25,7 +25,7 @@ import time
 from shared_algo.params import side_of
 from sim_harness.studies import montecarlo, parallel
 from sim_harness import runner
-from sim_harness.metrics import TILT_BOUND_DEG
+from sim_harness.metrics import TILT_BOUND_DEG, physics_report
 from sim_harness.placement import PLACEMENTS
 
 PUSH_CLEARANCE_M = 0.02  # a push leaves at least this between footprints [m]
@@ -106,14 +106,15 @@ class Push:
 
 
 def trial(args):
-    """One trial: (cell, controller, scenario, seed, k, push_cm, push_at_s) -> (cell, controller,
-    k, summary dict)."""
-    cell, name, sc, seed, k, push_cm, push_at_s = args
+    """One trial: (cell, controller, scenario, seed, k, push_cm, push_at_s[, world]) -> (cell,
+    controller, k, summary dict). world: runner.run's ("kinematic" when absent)."""
+    cell, name, sc, seed, k, push_cm, push_at_s = args[:7]
+    world = args[7] if len(args) > 7 else "kinematic"
     ts = montecarlo.trial_seed(seed, k)
     hook = None
     if push_cm > 0.0:
         hook = Push(random.Random(ts ^ 0x5EED), push_at_s, push_cm / 100.0, sc.geometry)
-    r = runner.run(sc, controller=name, record=False, seed=ts, on_tick=hook)
+    r = runner.run(sc, controller=name, record=False, seed=ts, on_tick=hook, world=world)
     s = r.metrics.summary()
     s["trial"] = k
     if hook is not None:
@@ -154,6 +155,7 @@ def cell_figures(results):
         "node_error_end_mm": montecarlo.stats(1000.0 * s["node_height_error_m"] for s in results),
         "travel_m": montecarlo.stats(s["travel_m"] for s in results),
         "flips": statistics.mean(s["toggle_flips"] for s in results),
+        "physics": physics_report(results),  # rod forces, tipping and sliding (statics)
     }
     if results and "push_applied" in results[0]:
         out["recovery_s"] = _time_stats(s.get("recovery_s") for s in results)
@@ -191,11 +193,17 @@ def ratio_ci95(mine, ref, seed):
 
 def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("nominal",), seed=1,
                 workers=None, preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, push_cm=0.0,
-                push_at_s=5.0, progress=True, keep_trials=False, params=None):
+                push_at_s=5.0, progress=True, keep_trials=False, params=None, engine=None, journal=None,
+                world="kinematic"):
     """Run the grid noise x loss x placement x controllers, `trials` seeded trials per cell.
     params: controller parameters over the defaults ({"trim_tau": 0.08}), for every controller
     that takes them. Returns the report dict (JSON-ready); with keep_trials,
-    report["trials_detail"] holds every trial's summary per cell and controller."""
+    report["trials_detail"] holds every trial's summary per cell and controller. engine: a cluster
+    engine instead of the built-in pool; journal: a parallel.Journal (every trial appended to it
+    as it finishes, those already there not run again). world: runner.run's ("kinematic" or
+    "mujoco"): the same seeds, starts, noise, loss and pushes in either."""
+    if world not in runner.WORLDS:
+        raise ValueError("world: %r (known: %s)" % (world, ", ".join(runner.WORLDS)))
     known = runner.controller_names()
     for c in controllers:
         if c not in known:
@@ -216,13 +224,17 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
                                                placement=pl)
                 sc.gains.update(params or {})
                 cells.append((nz, ls, pl, sc))
-    jobs = [(ci, name, cells[ci][3], seed, k, push_cm, push_at_s)
+    extra = () if world == "kinematic" else (world,)  # kinematic: the jobs and tag as before
+    jobs = [(ci, name, cells[ci][3], seed, k, push_cm, push_at_s) + extra
             for ci in range(len(cells)) for name in controllers for k in range(trials)]
-    workers = workers or os.cpu_count() or 1
+    workers = engine.workers if engine is not None else (workers or os.cpu_count() or 1)
     results = {}
+    study = None if journal is None else journal.study(montecarlo.study_tag(
+        "compare", [c[3] for c in cells], seed, push_cm, push_at_s, *extra))
     t0 = time.perf_counter()
     chunk = max(1, min(64, len(jobs) // (workers * 16)))
-    for ci, name, k, s in parallel.imap(trial, jobs, workers, progress, desc="compare", chunksize=chunk):
+    for ci, name, k, s in parallel.imap(trial, jobs, workers, progress, desc="compare", chunksize=chunk,
+                                        engine=engine, journal=study, key=lambda job: job[:2] + job[4:5]):
         results.setdefault((ci, name), [None] * trials)[k] = s
     wall = time.perf_counter() - t0
     rows = []
@@ -258,6 +270,7 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
         "tilt_deg": tilt_deg,
         "horizon_s": horizon_s,
         "rate_hz": cells[0][3].rate_hz,
+        "world": world,
         "noise_mm": list(noise_mm),
         "loss": list(loss),
         "placements": {p: {"spread_deg": PLACEMENTS[p][0], "jitter_deg": PLACEMENTS[p][1]} for p in placements},
@@ -269,6 +282,7 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
         "wall_s": wall,
         "cells": rows,
     }
+    rep.update(parallel.describe(engine, workers))
     if keep_trials:
         rep["trials_detail"] = detail
     return rep
@@ -278,42 +292,82 @@ def _f(v, fmt="%.2f"):
     return "-" if v is None else fmt % v
 
 
-def table(rep):
-    """The report as one fixed-width text table."""
-    push = rep.get("push_cm", 0.0) > 0.0
-    w = max([8] + [len(c) for c in rep["controllers"]])  # every name whole: two may share 8 letters
-    head = ("%5s %5s %-8s %-*s %7s %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5s %5s %7s %7s" % (
-        "noise", "loss", "place", w, "control", "success", "b.med", "b.p95", "s.med", "s.p95",
-        "xo.b", "xo.b.95%", "xo.x", "xo.x.95%", "xo.s", "coll", "compr", "err.mm", "trav.m"))
-    if push:
-        head += " %6s %6s %5s" % ("rec.md", "rec.95", "norec")
-    lines = [head]
-    for r in rep["cells"]:
-        b, s = r["below_2deg_s"], r["stays_below_s"]
-        ci = r.get("ratio_below_to_oracle_ci95")
-        cx = r.get("ratio_crossed_to_oracle_ci95")
-        line = ("%5g %5g %-8s %-*s %6.1f%% %6s %6s %6s %6s %6s %-9s %6s %-9s %6s %5d %5d %7s %7s" % (
-            r["noise_mm"], r["loss"], r["placement"][:8], w, r["controller"], 100.0 * r["success_rate"],
-            _f(b["median"]), _f(b["p95"]), _f(s["median"]), _f(s["p95"]),
-            _f(r["ratio_below_to_oracle"]), "-" if ci is None else "%.2f-%.2f" % tuple(ci),
-            _f(r.get("ratio_crossed_to_oracle"), "%.3f"), "-" if cx is None else "%.2f-%.2f" % tuple(cx),
-            _f(r["ratio_stays_to_oracle"]), r["collisions"],
-            r["compression_violation_trials"], _f(r["node_error_end_mm"]["median"], "%.1f"),
-            _f(r["travel_m"]["median"], "%.3f")))
-        if push:
-            rc = r.get("recovery_s", {})
-            line += " %6s %6s %5d" % (_f(rc.get("median")), _f(rc.get("p95")), r.get("not_recovered", 0))
-        lines.append(line)
+HEADER_LINES = 2  # table(): a line of column groups, then the columns' names
+
+
+def _ci(v):
+    return "-" if v is None else "%.2f-%.2f" % tuple(v)
+
+
+def table_columns(rep, wide=False):
+    """The table's columns: [(group, name, cell -> text)], the group a header spanning its
+    columns ("" for none). The default is what a reader compares; `wide` adds the ratio of the
+    stays-below times, the safety counts, the node error and the travel."""
+    b = "first below %g deg [s]" % rep["tilt_bound_deg"]
+    st = "stays below %g deg [s]" % rep["tilt_bound_deg"]
+    ro = "median / oracle's median"
+    cols = [("", "noise mm", lambda r: "%g" % r["noise_mm"]), ("", "loss", lambda r: "%g" % r["loss"]),
+            ("", "placement", lambda r: r["placement"]), ("", "controller", lambda r: r["controller"]),
+            ("", "success", lambda r: "%.1f%%" % (100.0 * r["success_rate"])),
+            (b, "median", lambda r: _f(r["below_2deg_s"]["median"])), (b, "p95", lambda r: _f(r["below_2deg_s"]["p95"])),
+            (st, "median", lambda r: _f(r["stays_below_s"]["median"])),
+            (st, "p95", lambda r: _f(r["stays_below_s"]["p95"])),
+            (ro, "first below", lambda r: _f(r["ratio_below_to_oracle"])),
+            (ro, "95% CI", lambda r: _ci(r.get("ratio_below_to_oracle_ci95"))),
+            (ro, "crossing", lambda r: _f(r.get("ratio_crossed_to_oracle"), "%.3f")),
+            (ro, "95% CI ", lambda r: _ci(r.get("ratio_crossed_to_oracle_ci95")))]
+    if wide:
+        cols += [(ro, "stays below", lambda r: _f(r["ratio_stays_to_oracle"])),
+                 ("trials with", "collision", lambda r: "%d" % r["collisions"]),
+                 ("trials with", "Fig.10", lambda r: "%d" % r["compression_violation_trials"]),
+                 ("median at the end", "node err mm", lambda r: _f(r["node_error_end_mm"]["median"], "%.1f")),
+                 ("median at the end", "travel m", lambda r: _f(r["travel_m"]["median"], "%.3f"))]
+    if rep.get("push_cm", 0.0) > 0.0:
+        pg = "after the %g cm push at %g s" % (rep["push_cm"], rep["push_at_s"])
+        cols += [(pg, "recovery med", lambda r: _f(r.get("recovery_s", {}).get("median"))),
+                 (pg, "p95", lambda r: _f(r.get("recovery_s", {}).get("p95"))),
+                 (pg, "never", lambda r: "%d" % r.get("not_recovered", 0))]
+    return cols
+
+
+def table(rep, wide=False):
+    """The report as a fixed-width text table: a line of column groups (e.g. "first below 2 deg
+    [s]" over its "median" and "p95"), the columns' names, one row per cell, then a note. wide:
+    every column (table_columns)."""
+    cols = table_columns(rep, wide)
+    cells = [[f(r) for _, _, f in cols] for r in rep["cells"]]
+    width = [max([len(name.strip())] + [len(row[k]) for row in cells]) for k, (_, name, _) in enumerate(cols)]
+    # a group's label must fit over its columns: widen its last column if it does not
+    k = 0
+    while k < len(cols):
+        g, end = cols[k][0], k
+        while end + 1 < len(cols) and cols[end + 1][0] == g:
+            end += 1
+        if g:
+            span = sum(width[k:end + 1]) + 2 * (end - k)
+            for extra in range(len(g) + 2 - span):  # spread over the group's columns
+                width[k + extra % (end - k + 1)] += 1
+        k = end + 1
+    left = {"placement", "controller"}
+    groups, names, k = [], [], 0
+    while k < len(cols):
+        g, end = cols[k][0], k
+        while end + 1 < len(cols) and cols[end + 1][0] == g:
+            end += 1
+        span = sum(width[k:end + 1]) + 2 * (end - k)
+        groups.append((" %s " % g).center(span, "-") if g else " " * span)
+        k = end + 1
+    for k, (_, name, _) in enumerate(cols):
+        names.append(name.strip().ljust(width[k]) if name in left else name.strip().rjust(width[k]))
+    lines = ["  ".join(groups).rstrip(), "  ".join(names)]
+    for row in cells:
+        lines.append("  ".join(v.ljust(width[k]) if cols[k][1] in left else v.rjust(width[k])
+                               for k, v in enumerate(row)))
     if "oracle" not in rep["controllers"]:
         lines.append("no ratios: `oracle` is not among --controllers (the ratios are to it)")
-    lines.append("b: time to below %g deg [s], the first tick below (-: the median or p95 trial never got "
-                 "there); s: time after which it stays "
-                 "below [s]; xo: median over the oracle's (xo.b.95%%: its 95%% interval, paired "
-                 "bootstrap over the trials; xo.x: of the times the tilt crossed the bound, "
-                 "interpolated between the ticks, free of their steps); "
-                 "coll / compr: trials with a collision / a Fig. 10 violation; err.mm: "
-                 "median node height error at the end; trav.m: median of the farthest-travelling agent"
-                 % rep["tilt_bound_deg"] + ("; rec: recovery after the %g cm push at %g s [s], "
-                                            "norec: never stayed below again" % (rep["push_cm"], rep["push_at_s"])
-                                            if push else ""))
+    lines.append("first below: the first tick below %g deg; stays below: from then on to the end (-: the "
+                 "median or p95 trial never got there); crossing: of the interpolated times the tilt crossed "
+                 "it; 95%% CI: paired bootstrap over the trials%s"
+                 % (rep["tilt_bound_deg"], "" if wide else "; --wide: also collisions, Fig. 10 violations, "
+                    "node error and travel"))
     return "\n".join(lines)

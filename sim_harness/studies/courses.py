@@ -384,10 +384,12 @@ def doomed(mt):
 
 
 def run_course(args):
-    """One run: (k, course, controller) -> (k, controller, result dict)."""
-    k, course, name = args
+    """One run: (k, course, controller[, world]) -> (k, controller, result dict). world:
+    runner.run's ("kinematic" when absent)."""
+    k, course, name = args[:3]
+    world = args[3] if len(args) > 3 else "kinematic"
     t0 = time.perf_counter()
-    r = runner.run(course.scenario, controller=name, record=False, stop=doomed)
+    r = runner.run(course.scenario, controller=name, record=False, stop=doomed, world=world)
     out = result(course, r, name)
     out["wall_s"] = time.perf_counter() - t0
     return k, name, out
@@ -411,6 +413,7 @@ def result(course, run, name=None):
         "compression_violations": s["compression_violations"],
         "stalled": s["stalled"], "stalled_since_s": s["stalled_since_s"], "stalls": s["stalls"],
         "first_stall_s": s["first_stall_s"], "blocked_ticks": s["blocked_ticks"],
+        "physical_failures": s["physical_failures"],  # tipped / slid (statics), beside reasons
         "params": course.params,
     }
     if s["time_to_goal_s"] is None:
@@ -442,6 +445,9 @@ def group_figures(rows):
         "courses": n,
         "successes": sum(1 for r in rows if r["success"]),
         "success_rate": sum(1 for r in rows if r["success"]) / n if n else None,
+        # issue 15 part 4: the same with a robot that tips or slides counted as a failure
+        "physical_failure_runs": sum(1 for r in rows if r.get("physical_failures")),
+        "successes_counting_physical": sum(1 for r in rows if r["success"] and not r.get("physical_failures")),
         "failures": reasons,
         "stuck_modes": modes,
         "median_time_to_goal_s": _median(times),
@@ -454,23 +460,32 @@ def group_figures(rows):
 
 
 def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", progress=False, limit_s=None,
-                  route="planned", params=None):
+                  route="planned", params=None, engine=None, journal=None, world="kinematic"):
     """Every controller on courses 0..n-1; returns the report dict (per-run rows included).
     Deterministic on any worker count (each run depends only on its course and controller).
     limit_s caps every course's time limit (quick looks: what needs longer fails on time).
     route: "planned" (the robots head along sim_harness.route's route round obstacles too wide to
     pass under the load) or "straight" (the goal itself: the paper's fields alone). params:
-    controller parameters over the defaults, as a scenario's [controller] table."""
-    workers = workers or os.cpu_count() or 1
+    controller parameters over the defaults, as a scenario's [controller] table. engine: a cluster
+    engine instead of the built-in pool; journal: a parallel.Journal (every run appended to it as
+    it finishes, those already there not run again). world: runner.run's ("kinematic" or
+    "mujoco"): the same courses in either."""
+    if world not in runner.WORLDS:
+        raise ValueError("world: %r (known: %s)" % (world, ", ".join(runner.WORLDS)))
+    workers = engine.workers if engine is not None else (workers or os.cpu_count() or 1)
     courses = generate(n, seed, preset, params)  # params: the controllers' (not a family's)
     for c in courses:
         c.scenario = dataclasses.replace(c.scenario, route=route)
         if limit_s is not None:
             c.scenario = dataclasses.replace(c.scenario, duration_s=min(c.scenario.duration_s, limit_s))
-    jobs = [(k, c, name) for name in controllers for k, c in enumerate(courses)]
+    extra = () if world == "kinematic" else (world,)  # kinematic: the jobs and tag as before
+    jobs = [(k, c, name) + extra for name in controllers for k, c in enumerate(courses)]
     rows = {}
     t0 = time.perf_counter()
-    for k, name, out in parallel.imap(run_course, jobs, workers, progress, desc="courses", unit="run", chunksize=1):
+    study = None if journal is None else journal.study(montecarlo.study_tag(
+        "courses", seed, preset, route, limit_s, sorted((params or {}).items()), *extra))
+    for k, name, out in parallel.imap(run_course, jobs, workers, progress, desc="courses", unit="run", chunksize=1,
+                                      engine=engine, journal=study, key=lambda job: [job[0], job[2]]):
         rows[(name, k)] = out
     wall = time.perf_counter() - t0
     runs = [rows[(name, k)] for name in controllers for k in range(n)]
@@ -485,6 +500,7 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
     best = max(controllers, key=lambda c: per[c]["success_rate"])
     return {
         "courses": n, "seed": seed, "preset": preset, "controllers": list(controllers), "route": route,
+        "world": world,
         "params": dict(params or {}),
         "families": {f: sum(1 for c in courses if c.family == f) for f in FAMILIES},
         "criteria": {"goal_tol_m": 0.05, "time_limit": "%.1f * distance / k3 + %.0f s" % (TIME_FACTOR, TIME_MARGIN_S),
@@ -493,7 +509,7 @@ def run_benchmark(controllers, n=20, seed=1, workers=None, preset="paper-sim", p
         "meets_95": per[best]["success_rate"] >= BEST_TARGET,
         "paper_lab_reference": {"runs": 15, "reached": 12, "rate": 0.8},
         "limit_s": limit_s, "workers": workers, "wall_s": wall,
-        "runs": runs,
+        "runs": runs, **parallel.describe(engine, workers),
     }
 
 

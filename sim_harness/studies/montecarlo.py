@@ -10,6 +10,7 @@ import time
 
 from sim_harness.studies import parallel
 from sim_harness import runner
+from sim_harness.metrics import physics_report
 from sim_harness.placement import PLACEMENTS
 from sim_harness.scenario import Scenario
 
@@ -39,9 +40,11 @@ def study_scenario(preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, controller
 
 
 def run_trial(args):
-    """One trial: (k, scenario, seed) -> (k, summary dict)."""
-    k, sc, seed = args
-    r = runner.run(sc, record=False, seed=trial_seed(seed, k))
+    """One trial: (k, scenario, seed[, world]) -> (k, summary dict). world: runner.run's
+    ("kinematic" when absent)."""
+    k, sc, seed = args[:3]
+    world = args[3] if len(args) > 3 else "kinematic"
+    r = runner.run(sc, record=False, seed=trial_seed(seed, k), world=world)
     s = r.metrics.summary()
     s["trial"] = k
     s["tilt_dir_deg"] = math.degrees(r.start.tilt_dir)
@@ -57,16 +60,32 @@ def stats(values):
     return {"median": statistics.median(v), "p95": p95, "max": v[-1], "n": len(v)}
 
 
-def run_study(sc, trials, seed, workers=None, progress=True):
-    """Run `trials` trials of scenario `sc`; returns (report dict, per-trial summaries)."""
-    workers = workers or os.cpu_count() or 1
-    jobs = [(k, sc, seed) for k in range(trials)]
+def study_tag(name, *what):
+    """The name of a study in a results file: `name` and a hash of what defines its trials."""
+    return "%s:%s" % (name, hashlib.sha256(repr(what).encode()).hexdigest()[:16])
+
+
+def run_study(sc, trials, seed, workers=None, progress=True, engine=None, journal=None, world="kinematic"):
+    """Run `trials` trials of scenario `sc`; returns (report dict, per-trial summaries).
+    engine: a cluster engine instead of the built-in pool; journal: a parallel.Journal (every
+    trial appended to it as it finishes, those already there not run again). world: runner.run's
+    ("kinematic" or "mujoco"); the same seeds, starts, noise and loss in either."""
+    if world not in runner.WORLDS:
+        raise ValueError("world: %r (known: %s)" % (world, ", ".join(runner.WORLDS)))
+    workers = engine.workers if engine is not None else (workers or os.cpu_count() or 1)
+    jobs = [(k, sc, seed) if world == "kinematic" else (k, sc, seed, world) for k in range(trials)]
     results = [None] * trials
+    tag = (sc, seed) if world == "kinematic" else (sc, seed, world)  # kinematic: the tag as before
+    study = None if journal is None else journal.study(study_tag("montecarlo", *tag))
     t0 = time.perf_counter()
-    for k, s in parallel.imap(run_trial, jobs, workers, progress, desc="%s %s" % (sc.controller, sc.preset)):
+    for k, s in parallel.imap(run_trial, jobs, workers, progress, desc="%s %s" % (sc.controller, sc.preset),
+                              engine=engine, journal=study, key=lambda job: job[0]):
         results[k] = s
     wall = time.perf_counter() - t0
-    return report(sc, results, seed, workers, wall), results
+    rep = report(sc, results, seed, workers, wall)
+    rep["world"] = world
+    rep.update(parallel.describe(engine, workers))
+    return rep, results
 
 
 def report(sc, results, seed, workers, wall):
@@ -92,15 +111,19 @@ def report(sc, results, seed, workers, wall):
         "workers": workers,
         "success_rate": sum(1 for s in results if not s["failures"]) / len(results),
         "below_2deg_rate": len(below) / len(results),
-        "settle_s": stats(below),
+        # "first below": the first tick under 2 deg (Fig. 9); "settle" = "stays below": the time
+        # after which it stays under it (the per-run summary's settle_s; docs/RESULTS.md, "Two times")
+        "first_below_s": stats(below),
         "crossed_2deg_s": stats(s["crossed_2deg_s"] for s in results),  # interpolated, of those below
         "stays_below_s": stats(stay),
+        "settle_s": stats(stay),  # the same as stays_below_s (until session 7: first_below_s's numbers)
         "failures": failures,
         "max_residual_m": max(s["max_residual_m"] for s in results),
         "node_jumps": sum(s["node_jumps"] for s in results),
         "collisions": failures.get("collision", 0),
         "compression_violations": sum(s["compression_violations"] for s in results),
         "final_tilt_deg": stats(s["final_tilt_deg"] for s in results),
+        "physics": physics_report(results),  # rod forces, tipping and sliding (statics)
         "wall_s": wall,
         "steps": steps,
         "steps_per_s": steps / wall if wall > 0 else None,

@@ -1,0 +1,122 @@
+"""The MuJoCo world's model (sim_harness.worlds.mujoco_model) against the statics at rest: the two
+worlds compute rod forces independently (MuJoCo's constraint solver, a 6x6 balance)."""
+import numpy as np
+import pytest
+
+from kinematics_helpers import agents_of, nodes_of, random_start
+from shared_algo.params import geometry
+from sim_harness.worlds import bodies, cspace, statics
+
+mujoco = pytest.importorskip("mujoco")
+from sim_harness.worlds import mujoco_model  # noqa: E402  (needs mujoco)
+
+REST_STEPS = 1000  # 1 s at 1 ms (settled to 1e-6 N in 0.5 s on the lab rig)
+
+
+def settled(preset, agents, nodes, body):
+    p = mujoco_model.MujocoPack(geometry(preset), body, agents, nodes)
+    p.step(REST_STEPS)
+    return p
+
+
+def test_the_model_is_written_in_the_assembled_pose():
+    g = geometry("lab")
+    a, n = cspace.unpack(cspace.nominal_configuration(g))
+    p = mujoco_model.MujocoPack(g, bodies.bodies("lab"), a, n)
+    ma, mn = p.posture()
+    np.testing.assert_allclose(ma, a, atol=1e-12)
+    np.testing.assert_allclose(mn, n, atol=1e-12)
+    assert p.anchor_error_m() < 1e-9
+    assert p.model.opt.timestep == 0.001
+    assert p.model.nq == 6 * 2 + 6 * 4 + 7 and p.model.neq == 6
+
+
+@pytest.mark.parametrize("preset", ["lab", "paper-sim"])
+def test_rod_forces_at_rest_agree_with_the_statics_within_1_percent(preset):
+    # 10 random assembled postures per preset (20 in all), a 1.3 kg load off its centroid and
+    # 0.2 kg rods (their weight in both worlds); drives strong enough to hold every robot (the
+    # preset's 3 N would let paper-sim's robots slide: see the next test)
+    body = bodies.bodies(preset, dict(load_mass_kg=1.3, rod_mass_kg=0.2, drive_force_n=50.0,
+                                      load_com_m=(0.02, -0.01, 0.01)))
+    g = geometry(preset)
+    for seed in range(10):
+        pack = random_start(preset, seed).pack
+        p = settled(preset, agents_of(pack), nodes_of(pack), body)
+        assert np.abs(p.data.qvel).max() < 1e-3  # at rest
+        assert p.anchor_error_m() < 1e-4
+        a, n = p.posture()  # where MuJoCo's softness and servos let the pack settle
+        want = statics.solve(a, n, g, body).forces_n
+        got = p.rod_forces()
+        scale = np.abs(want).max()
+        assert np.abs(got - want).max() <= 0.01 * scale, (seed, got, want)
+        # and the sign agrees rod by rod wherever the force is not small
+        big = np.abs(want) > 0.05 * scale
+        assert (np.sign(got[big]) == np.sign(want[big])).all()
+
+
+def test_compression_is_positive_in_mujoco_too():
+    # level lab posture, light rods: every rod pushes, 0.5 * 9.81 / (6 * 0.33 / 0.35) = 0.8670 N
+    g = geometry("lab")
+    a, n = cspace.unpack(cspace.nominal_configuration(g))
+    body = bodies.bodies("lab", dict(rod_mass_kg=0.0))
+    p = settled("lab", a, n, body)
+    np.testing.assert_allclose(p.rod_forces(), 0.5 * 9.81 / (6 * 0.33 / 0.35), rtol=0.01)
+
+
+def test_a_robot_the_statics_says_slides_loses_its_ground_in_mujoco():
+    # paper-sim, random start 0, 1.3 kg load, 0.2 kg rods, the preset's 3 N drive: the statics
+    # puts a rod's horizontal push above the drive's 3 N (a negative sliding margin); MuJoCo's
+    # force-limited servos cannot hold that robot, and it is pushed off its place
+    preset = "paper-sim"
+    body = bodies.bodies(preset, dict(load_mass_kg=1.3, rod_mass_kg=0.2,
+                                      load_com_m=(0.02, -0.01, 0.01)))
+    pack = random_start(preset, 0).pack
+    a, n = agents_of(pack), nodes_of(pack)
+    st = statics.solve(a, n, geometry(preset), body)
+    assert "slid" in st.failures() and st.push_n.max() > body["drive_force_n"]
+    p = settled(preset, a, n, body)
+    moved = np.linalg.norm(p.posture()[0] - a, axis=1)
+    assert moved.max() > 0.01  # more than a centimetre
+    # with the same robots holding (a lighter load: every margin positive) they stay put
+    light = dict(body, load_mass_kg=0.2, rod_mass_kg=0.02)
+    assert statics.solve(a, n, geometry(preset), light).failures() == []
+    p = settled(preset, a, n, light)
+    assert np.linalg.norm(p.posture()[0] - a, axis=1).max() < 1e-3
+
+
+# ---- the MuJoCo world in the closed loop (runner.run(world="mujoco")) ------------------------
+
+def _trace_gap(a, b):
+    n = min(len(a.trace.t), len(b.trace.t))
+    return max(np.abs(np.array(a.trace.nodes[k]) - np.array(b.trace.nodes[k])).max() for k in range(n))
+
+
+@pytest.mark.parametrize("name", ["balance", "lab-balance"])
+def test_the_same_controllers_balance_the_load_in_mujoco_as_in_the_kinematic_world(name):
+    from sim_harness import runner, scenario
+    sc = scenario.load(name)
+    kin = runner.run(sc)
+    phys = runner.run(sc, world="mujoco")
+    k, m = kin.metrics.summary(), phys.metrics.summary()
+    assert m["success"] and m["failures"] == [] and m["physical_failures"] == []
+    assert m["first_below_2deg_s"] == pytest.approx(k["first_below_2deg_s"], abs=0.1)
+    assert m["final_tilt_deg"] < 2.0
+    # closed loop, so the worlds may drift apart; they stay within a few millimetres
+    assert _trace_gap(kin, phys) < 0.005
+    # MuJoCo's rods are soft: residuals of micrometres, allowed up to 0.1 mm in that world
+    assert 1e-9 < m["max_residual_m"] < mujoco_model.RESIDUAL_BOUND_M
+
+
+def test_an_unknown_world_is_refused_by_name():
+    from sim_harness import runner, scenario
+    with pytest.raises(ValueError, match="world: 'moon'"):
+        runner.run(scenario.load("balance"), world="moon")
+
+
+def test_pack_sim_runs_in_the_mujoco_world(tmp_path, capsys):
+    import json
+    from host.cli import main
+    rc = main(["sim", "--scenario", "balance", "--world", "mujoco", "--out", str(tmp_path)])
+    s = json.loads((tmp_path / "balance.json").read_text())
+    assert rc == 0 and s["world"] == "mujoco" and s["success"]
+    assert "SUCCESS" in capsys.readouterr().out
