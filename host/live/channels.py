@@ -30,22 +30,22 @@ TF, SCENE, TILT, NODES, ROBOTS, LOG = "/tf", "/scene", "/pack/tilt", "/pack/node
 TILT_MARK_DEG = 2.0  # "level": the paper's criterion
 
 
-# ---- JSON Schemas -----------------------------------------------------------------------------
-def _num(desc):
+# ---- JSON Schemas (the recording's, host/relay/recording.py, are built of these too) ------------
+def num(desc):
     return {"type": "number", "description": desc}
 
 
-def _int(desc):
+def integer(desc):
     return {"type": "integer", "description": desc}
 
 
 _TIME = {"type": "object", "title": "time", "description": "time stamp",
          "properties": {"sec": {"type": "integer", "minimum": 0},
                         "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
-_VEC3 = {"type": "object", "title": "foxglove.Vector3",
-         "properties": {k: _num(k + " [m]") for k in "xyz"}, "required": ["x", "y", "z"]}
-_QUAT = {"type": "object", "title": "foxglove.Quaternion",
-         "properties": {k: _num(k) for k in "xyzw"}, "required": ["x", "y", "z", "w"]}
+VEC3 = {"type": "object", "title": "foxglove.Vector3",
+         "properties": {k: num(k + " [m]") for k in "xyz"}, "required": ["x", "y", "z"]}
+QUAT = {"type": "object", "title": "foxglove.Quaternion",
+         "properties": {k: num(k) for k in "xyzw"}, "required": ["x", "y", "z", "w"]}
 
 FRAME_TRANSFORMS = {
     "title": "foxglove.FrameTransforms",
@@ -54,8 +54,8 @@ FRAME_TRANSFORMS = {
     "properties": {"transforms": {"type": "array", "items": {
         "title": "foxglove.FrameTransform", "type": "object",
         "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
-                       "child_frame_id": {"type": "string"}, "translation": _VEC3,
-                       "rotation": _QUAT},
+                       "child_frame_id": {"type": "string"}, "translation": VEC3,
+                       "rotation": QUAT},
         "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"]}}},
     "required": ["transforms"],
 }
@@ -63,7 +63,7 @@ FRAME_TRANSFORMS = {
 TILT_SCHEMA = {
     "title": "robotic_pack.Tilt", "type": "object",
     "description": "The load's tilt and the distance to the goal, one per tick",
-    "properties": {"t": _num("the run's time [s]"), "tick": _int("tick (frame) of the run, from 0"),
+    "properties": {"t": num("the run's time [s]"), "tick": integer("tick (frame) of the run, from 0"),
                    "tilt_deg": {"type": ["number", "null"], "description": "angle of the load normal to vertical [deg]"},
                    "below_2deg": {"type": ["boolean", "null"]},
                    "goal_distance_m": {"type": ["number", "null"], "description": "load centre to goal [m]"}},
@@ -73,19 +73,19 @@ TILT_SCHEMA = {
 NODES_SCHEMA = {
     "title": "robotic_pack.Nodes", "type": "object",
     "description": "Each load corner's height and its error from the desired node height",
-    "properties": {"t": _num("[s]"), "tick": _int("tick of the run"),
+    "properties": {"t": num("[s]"), "tick": integer("tick of the run"),
                    "z_m": {"type": "array", "items": {"type": "number"}, "description": "node heights [m]"},
                    "error_m": {"type": "array", "items": {"type": "number"}, "description": "height - desired [m]"},
-                   "max_abs_error_m": _num("[m]")},
+                   "max_abs_error_m": num("[m]")},
     "required": ["t", "tick", "z_m", "error_m"],
 }
 
 ROBOTS_SCHEMA = {
     "title": "robotic_pack.Robots", "type": "object",
     "description": "Per robot: state, toggle or estimate, wheel commands, missed, rejected, link quality",
-    "properties": {"t": _num("[s]"), "tick": _int("tick of the run"), "robots": {"type": "array", "items": {
+    "properties": {"t": num("[s]"), "tick": integer("tick of the run"), "robots": {"type": "array", "items": {
         "type": "object",
-        "properties": {"id": _int("robot 0..5"), "state": {"type": "string"},
+        "properties": {"id": integer("robot 0..5"), "state": {"type": "string"},
                        "toggle": {"type": ["integer", "null"], "description": "the toggle rule's delta"},
                        "estimate": {"type": ["number", "null"], "description": "trim's gain estimate"},
                        "wheels": {"type": ["array", "null"], "items": {"type": "number"}, "description": "[rad/s]"},

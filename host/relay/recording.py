@@ -60,19 +60,9 @@ class RecordingError(Exception):
     """A recording cannot be opened or written (one line)."""
 
 
-# ---- JSON Schemas ---------------------------------------------------------------------------
-def _num(desc):
-    return {"type": "number", "description": desc}
-
-
-def _int(desc):
-    return {"type": "integer", "description": desc}
-
-
-_VEC3 = {"type": "object", "title": "foxglove.Vector3",
-         "properties": {k: _num(k + " [m]") for k in "xyz"}, "required": ["x", "y", "z"]}
-_QUAT = {"type": "object", "title": "foxglove.Quaternion",
-         "properties": {k: _num(k) for k in "xyzw"}, "required": ["x", "y", "z", "w"]}
+# ---- JSON Schemas (pieces shared with the live view's channels) ------------------------------
+_num, _int = live_channels.num, live_channels.integer
+_VEC3, _QUAT = live_channels.VEC3, live_channels.QUAT
 
 MOCAP_FRAME = {
     "title": "robotic_pack.MocapFrame",
