@@ -21,7 +21,9 @@ from host.cli import main
 from sim_harness.studies import cluster, montecarlo, parallel
 from waiting import wait_until
 
-pytest.importorskip("distributed")
+import needs  # noqa: E402  (tests/needs.py: a test-extra module missing fails, not skips)
+
+needs.module("distributed")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent

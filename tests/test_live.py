@@ -19,8 +19,10 @@ import waiting
 from sim_harness import runner
 from sim_harness.scenario import load
 
-websockets = pytest.importorskip("websockets")
-pytest.importorskip("foxglove")
+import needs  # noqa: E402  (tests/needs.py: a test-extra module missing fails, not skips)
+
+websockets = needs.module("websockets")
+needs.module("foxglove")
 from websockets.sync.client import connect  # noqa: E402
 from live_client import SUB, Client, SilentClient, cylinder, scene_entities  # noqa: E402
 

@@ -7,7 +7,9 @@ from kinematics_helpers import agents_of, nodes_of, random_start
 from shared_algo.params import geometry
 from sim_harness.worlds import bodies, cspace, statics
 
-mujoco = pytest.importorskip("mujoco")
+import needs  # noqa: E402  (tests/needs.py: a test-extra module missing fails, not skips)
+
+mujoco = needs.module("mujoco")
 from sim_harness.worlds import mujoco_model  # noqa: E402  (needs mujoco)
 
 REST_STEPS = 1000  # 1 s at 1 ms (settled to 1e-6 N in 0.5 s on the lab rig)

@@ -2,17 +2,24 @@
 with --world mujoco run the same seeded trials as in the kinematic world, and their per-trial
 records differ only where the worlds do; and why obstacle-course is lost in MuJoCo (the drives'
 lag against the toggle rule's one-tick test, docs/PHYSICS.md)."""
+import importlib.util
 import json
-import random
+import pathlib
 
 import pytest
 
 from sim_harness import runner, scenario
-from sim_harness.placement import start_configuration
 from sim_harness.studies import compare, courses, montecarlo
 
-pytest.importorskip("mujoco")
+import needs  # noqa: E402  (tests/needs.py: a test-extra module missing fails, not skips)
+
+needs.module("mujoco")
 from sim_harness.worlds import mujoco_model  # noqa: E402  (needs mujoco)
+
+_spec = importlib.util.spec_from_file_location(
+    "toggle_lag", pathlib.Path(__file__).resolve().parents[1] / "tools" / "toggle_lag.py")
+_toggle_lag = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_toggle_lag)
 
 # figures a trial's start fixes, whatever moves the pack afterwards
 SAME_START = ("trial", "tilt_dir_deg")
@@ -116,23 +123,9 @@ def test_a_study_command_refuses_an_unknown_world(tmp_path, capsys):
 # ---- why obstacle-course is lost in MuJoCo (docs/PHYSICS.md) --------------------------------
 
 def lagged_run(name, lag, controller=None, horizon_s=None):
-    """A kinematic run in which each robot moves, in each tick, (1 - lag) of that tick's commanded
-    step and `lag` of the previous tick's: the servos' lag without mass or forces."""
+    """A kinematic run with the drives lagging (tools/toggle_lag.py's lag model)."""
     sc = scenario.load(name)
-    st = start_configuration(sc, random.Random(sc.seed))
-    pack = st.pack
-    move = pack.move_agents
-    last = [[0.0] * 6, [0.0] * 6]
-
-    def lagging(ax, ay):
-        dx = [ax[i] - pack.ax[i] for i in range(6)]
-        dy = [ay[i] - pack.ay[i] for i in range(6)]
-        tx = [pack.ax[i] + (1 - lag) * dx[i] + lag * last[0][i] for i in range(6)]
-        ty = [pack.ay[i] + (1 - lag) * dy[i] + lag * last[1][i] for i in range(6)]
-        last[0], last[1] = dx, dy
-        return move(tx, ty)
-
-    pack.move_agents = lagging
+    st = _toggle_lag.lagged_start(sc, lag)
     return runner.run(sc, start=st, controller=controller, record=False, horizon_s=horizon_s)
 
 

@@ -61,10 +61,9 @@ def mujoco_row(name, kp, kv, drive=None, robot_kg=None):
                 failures=s["failures"], time_to_goal_s=s["time_to_goal_s"], wall_s=time.perf_counter() - t0)
 
 
-def lagged_row(name, lag, controller=None, deadband=None):
-    sc = scenario.load(name)
-    if deadband is not None:
-        sc.gains = dict(sc.gains, toggle_deadband=deadband)
+def lagged_start(sc, lag):
+    """Scenario sc's start with its pack's drives lagging: each tick every robot moves (1 - lag)
+    of that tick's commanded step and `lag` of the previous tick's (the servos' lag, no mass)."""
     st = start_configuration(sc, random.Random(sc.seed))
     pack = st.pack
     move = pack.move_agents
@@ -79,6 +78,14 @@ def lagged_row(name, lag, controller=None, deadband=None):
         return move(tx, ty)
 
     pack.move_agents = lagging
+    return st
+
+
+def lagged_row(name, lag, controller=None, deadband=None):
+    sc = scenario.load(name)
+    if deadband is not None:
+        sc.gains = dict(sc.gains, toggle_deadband=deadband)
+    st = lagged_start(sc, lag)
     s = runner.run(sc, start=st, controller=controller, record=False).metrics.summary()
     return dict(flips=s["toggle_flips"], max_tilt_deg=s["max_tilt_deg"], success=s["success"],
                 failures=s["failures"], time_to_goal_s=s["time_to_goal_s"])
