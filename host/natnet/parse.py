@@ -34,6 +34,7 @@ milliseconds for any 64 KB: every count is checked before its items are read, ag
 Runs of plain numbers (markers) and of strings (marker names) are read in one call each.
 """
 
+import functools
 import struct
 
 from .types import (
@@ -64,6 +65,9 @@ _F64 = struct.Struct("<d")
 _VEC3 = struct.Struct("<3f")
 _QUAT = struct.Struct("<4f")
 _RB_POSE = struct.Struct("<i7f")  # id, x, y, z, qx, qy, qz, qw
+_RB_3 = struct.Struct("<i7ffH")  # 3.0+: the pose, mean error, params in one read (the relay's hot path)
+_TAIL_3 = struct.Struct("<IIdQQQHI")  # 3.0-4.0: timecode, sub, timestamp, 3 ticks, params, eod
+_TAIL_41 = struct.Struct("<IIdQQQIIHI")  # 4.1+: ... and the precision timestamp before params
 _LABELED = struct.Struct("<i4f")  # id, x, y, z, size
 _ASSET_RB = struct.Struct("<i7ffH")
 _ASSET_MARKER = struct.Struct("<i4fHf")
@@ -202,7 +206,14 @@ def _section(r: _Reader, sized: bool, label: str, min_item: int, item, limit=Non
     return out
 
 
-def _rigid_body(r: _Reader, v: tuple, label: str, reserve: int = 0) -> RigidBody:
+def _rigid_body(r: _Reader, v: tuple, label, reserve: int = 0) -> RigidBody:
+    """label: its name in errors, or a callable giving it (formatted only for an error)."""
+    if v >= (3, 0) and r.end - r.pos >= _RB_3.size:  # every field in one read
+        rid, x, y, z, qx, qy, qz, qw, err, params = _RB_3.unpack_from(r.data, r.pos)
+        r.pos += _RB_3.size
+        return RigidBody(rid, (x, y, z), (qx, qy, qz, qw), err, params, None)
+    if callable(label):
+        label = label()
     rid, x, y, z, qx, qy, qz, qw = r.unpack(_RB_POSE, label)
     markers = None
     if v < (3, 0):
@@ -245,7 +256,8 @@ def _asset(r: _Reader, reserve: int = 0) -> Asset:
     return Asset(aid, rbs, markers)
 
 
-def _frame_reserves(v: tuple) -> list:
+@functools.lru_cache(maxsize=64)
+def _frame_reserves(v: tuple) -> tuple:
     """The least a frame of version v needs after each of its sections (their counts, byte
     sizes from 4.1, and the fixed tail), in the order of the sections present in v."""
     sized = v >= (4, 1)
@@ -256,7 +268,7 @@ def _frame_reserves(v: tuple) -> list:
     n = sum(present)
     for k in range(n):
         out.append(tail + (n - 1 - k) * (8 if sized else 4))
-    return out
+    return tuple(out)
 
 
 def _parse_frame(r: _Reader, v: tuple) -> Frame:
@@ -276,7 +288,7 @@ def _parse_frame(r: _Reader, v: tuple) -> Frame:
                                    bulk=lambda n: _triples(r.floats(3 * n, "other markers")))
     res = next(reserves)
     f.rigid_bodies = _section(r, sized, "rigid body", 32,
-                              lambda k: _rigid_body(r, v, "rigid body %d" % k, res), MAX_RIGIDBODIES, res)
+                              lambda k: _rigid_body(r, v, lambda: "rigid body %d" % k, res), MAX_RIGIDBODIES, res)
     if v >= (2, 1):
         res_sk = next(reserves)
 
@@ -299,6 +311,16 @@ def _parse_frame(r: _Reader, v: tuple) -> Frame:
         res_dv = next(reserves)
         f.devices = _section(r, sized, "device", 8, lambda _: _analog(r, "device", res_dv), MAX_DEVICES, res_dv)
 
+    tail = _TAIL_41 if v >= (4, 1) else _TAIL_3
+    if v >= (3, 0) and r.end - r.pos >= tail.size:  # the fixed tail in one read (the slow path names a short one)
+        t = tail.unpack_from(r.data, r.pos)
+        r.pos += tail.size
+        (f.timecode, f.timecode_sub, f.timestamp, f.camera_mid_exposure_timestamp,
+         f.camera_data_received_timestamp, f.transmit_timestamp) = t[:6]
+        if tail is _TAIL_41:
+            f.precision_timestamp_secs, f.precision_timestamp_frac_secs = t[6:8]
+        f.params, f.eod = t[-2:]
+        return f
     if v < (3, 0):
         f.latency = r.one(_F32, "latency")
     f.timecode = r.one(_U32, "timecode")
