@@ -61,15 +61,14 @@ def do_sim(args):
     files = [out / ("%s.csv" % sc.name), out / ("%s.png" % sc.name), out / ("%s.json" % sc.name)]
     if args.json:
         files.append(out_file(args.json))
-    if args.world != "kinematic" and getattr(args, "live", None):
-        raise PackError("--world %s: not with --live yet (issue 15)" % args.world)
     live = _live(args, "sim", max_hz=0)  # every tick: the simulator's own time, no relay to spare
     try:
         if live is None:
             run = runner.run(sc, controller=args.controller, world=args.world)
         else:
             from host.live import feeds
-            run = feeds.run_sim(sc, live, controller=args.controller, speed=args.live_speed, wait_s=args.live_wait_s)
+            run = feeds.run_sim(sc, live, controller=args.controller, speed=args.live_speed, wait_s=args.live_wait_s,
+                                world=args.world)
     except (PlacementError, ValueError) as e:
         msg = str(e)  # a start drawn from a file already names it
         raise PackError(msg if msg.startswith(str(args.scenario)) else "%s: %s" % (where, msg)) from None
@@ -301,11 +300,12 @@ def do_hil(args):
             signal.signal(x, h)
         if live is not None:
             live.close()
-    if args.compare:
-        ref = runner.run(sc, horizon_s=args.duration_s)
+    if args.compare:  # the pure simulation in the same world
+        ref = runner.run(sc, horizon_s=args.duration_s, world="mujoco" if args.world == "mujoco" else "kinematic")
         summary["max_deviation_from_sim_m"] = hil.max_deviation_m(trace, ref.trace)
     write_json(args.json, summary)
-    world = "; world: fake Motive, NatNet 4.1 -> the relay" if summary.get("world") == "motive" else ""
+    world = {"motive": "; world: fake Motive, NatNet 4.1 -> the relay",
+             "mujoco": "; world: MuJoCo's physics"}.get(summary.get("world"), "")
     print("%s host-in-the-loop (%s, %s, 6 robots on %s%s): %s" % (
         sc.name, summary["mode"], summary["clock"],
         summary["interpreter"].split(",")[0].split("=")[-1].strip("'"), world,
@@ -370,9 +370,11 @@ def add_hil(p):
                    help="realtime: the robots' telemetry rate, [0.1, 100] (default 100)")
     p.add_argument("--reply-timeout-s", type=number(0.01, 600.0), default=2.0,
                    help="a robot silent this long is an error and every robot is killed (default 2)")
-    p.add_argument("--world", choices=("direct", "motive"), default="direct",
+    p.add_argument("--world", choices=("direct", "motive", "mujoco"), default="direct",
                    help="direct: sim state -> sensing in process; motive: sim -> fake Motive (NatNet 4.1) -> "
-                        "the relay -> robots, as in the lab (lockstep only)")
+                        "the relay -> robots, as in the lab (lockstep only); mujoco: direct, the pack moved "
+                        "by MuJoCo's physics, the robots' wheel speeds its drives' set-points (the physics "
+                        "extra; docs/PHYSICS.md)")
     p.add_argument("--compare", action="store_true", help="also run the pure simulation and report the deviation")
     add_live_flag(p)
     p.add_argument("--json", default="out/hil.json", help="the run's summary (default: out/hil.json)")

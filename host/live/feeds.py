@@ -172,10 +172,11 @@ def pack_view(t, tick, pack, sc, headings, route=None, states=None, robots=None)
                    goal_tol_m=sc.goal_tol_m, route=route, geometry=sc.geometry)
 
 
-def run_sim(sc, live, controller=None, speed=1.0, wait_s=0.0, print_fn=print):
-    """runner.run(sc, controller) with each tick published to `live`, paced at `speed` times real
-    time (0: unpaced); wait_s: first wait up to this long for a client to subscribe. Returns the
-    Run, the same as runner.run's (the same start, drawn from the scenario's seed)."""
+def run_sim(sc, live, controller=None, speed=1.0, wait_s=0.0, print_fn=print, world="kinematic"):
+    """runner.run(sc, controller, world=world) with each tick published to `live`, paced at
+    `speed` times real time (0: unpaced); wait_s: first wait up to this long for a client to
+    subscribe. Returns the Run, the same as runner.run's (the same start, drawn from the
+    scenario's seed); in the MuJoCo world the poses published are MuJoCo's."""
     from sim_harness import runner  # noqa: PLC0415
     from sim_harness.placement import start_configuration  # noqa: PLC0415
     start_ = start_configuration(sc, random.Random(sc.seed))
@@ -192,7 +193,8 @@ def run_sim(sc, live, controller=None, speed=1.0, wait_s=0.0, print_fn=print):
         print_fn("live: waiting up to %g s for a client to subscribe" % wait_s)
         live.wait_for_client(wait_s)
     live.publish(pack_view(0.0, 0, start_.pack, sc, headings, path), 0.0)
-    live.log("sim: %s, %s controller, seed %d" % (sc.name, controller or sc.controller, sc.seed), ch.INFO, "sim")
+    live.log("sim: %s, %s controller, seed %d%s" % (sc.name, controller or sc.controller, sc.seed,
+                                                   "" if world == "kinematic" else ", %s world" % world), ch.INFO, "sim")
     t0 = time.monotonic()
 
     def on_tick(t, pack):
@@ -214,7 +216,7 @@ def run_sim(sc, live, controller=None, speed=1.0, wait_s=0.0, print_fn=print):
         prev[0][:], prev[1][:] = pack.ax, pack.ay
         live.publish(pack_view(t, tick, pack, sc, headings, path, robots=robots), t)
 
-    run = runner.run(sc, controller=controller, start=start_, on_tick=on_tick)
+    run = runner.run(sc, controller=controller, start=start_, on_tick=on_tick, world=world)
     wall = time.monotonic() - t0
     print_fn("live: %d ticks in %.3f s of wall time (%s)" % (
         len(run.trace.t), wall, "%g times real time" % speed if speed > 0 else "unpaced"))

@@ -57,6 +57,7 @@ from sim_harness.runner import Trace, plan_route, sync_state, world_state
 
 
 CLOCKS = ("lockstep", "realtime")
+WORLDS = ("direct", "motive", "mujoco")  # run_hil(world=...): see its docstring
 MODES = ("onboard", "offboard")
 ESTOP_STATE = wire.STATE_NAMES.index("estop")
 _LINK_KEYS = ("loss", "delay_ms", "jitter_ms")
@@ -460,11 +461,15 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
     world: "direct" (the simulator's state goes straight to the one sensing function) or
     "motive" (lockstep only: the simulator's bodies are served by a fake Motive over real
     NatNet, and the relay - NatNet client, state estimate, sensing, wire - talks to the robots,
-    exactly as in the lab).
+    exactly as in the lab), or "mujoco" (direct, with the pack moved by MuJoCo's physics at
+    1 ms instead of the kinematic world: each robot's wheel speeds, through the forward
+    omniwheel kinematics, are its drive servo's velocity set-point,
+    sim_harness.worlds.mujoco_model.MujocoWorld; the sensing reads MuJoCo's state; needs the
+    `physics` extra).
     mpy: the robots run the firmware compiled by mpy-cross, as `pack deploy --mpy` leaves a
     board (trim compiled from source needs 94 of the robot's 110 KB at its import: docs/HEAP.md)."""
-    if world not in ("direct", "motive"):
-        raise HilError("world must be direct or motive, not %r" % world)
+    if world not in WORLDS:
+        raise HilError("world must be %s, not %r" % (", ".join(WORLDS), world))
     if world == "motive" and clock != "lockstep":
         raise HilError("world=motive runs in lockstep only")
     if mode not in MODES:
@@ -481,6 +486,12 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
     start = start_configuration(sc, random.Random(sc.seed))
     pack, headings = start.pack, start.headings
     g = sc.geometry
+    if world == "mujoco":  # the same start, assembled, handed to MuJoCo (runner.run's way)
+        try:
+            from sim_harness.worlds.mujoco_model import MujocoWorld
+        except ImportError as e:
+            raise HilError("world=mujoco needs the physics extra (pip install -e '.[physics]'): %s" % e) from None
+        pack = MujocoWorld(g, sc.body_params(), pack, 1.0 / sc.rate_hz)
     params = sc.controller_params()
     # set_gains carries Eq. 6's six gains; the rest reach a robot through its config's params
     unsent = dict((k, sc.gains[k]) for k in sc.gains if k not in wire_fmt.GAIN_NAMES)
@@ -565,6 +576,12 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         "horizon_s": n_steps * dt, "rate_hz": sc.rate_hz,
         "per_robot": per_robot,
     }
+    for k in ("physical_failures", "rod_max_compression_n", "rod_max_tension_n", "min_slide_margin_n",
+              "min_tip_margin_nm"):
+        summary[k] = s.get(k)
+    if world == "mujoco":  # the ground a rod's push took from a robot (MujocoWorld.ground_lost_m)
+        summary["ground_lost_m"] = pack.ground_lost_m
+        summary["physics_steps"] = pack.physics_steps
     if clock == "realtime":
         summary["telemetry_hz"] = telemetry_hz
         summary["link"] = {"uplink": uplink, "seed": link_seed, "robots": [ses.down[i].spec() for i in range(N_AGENTS)]}
