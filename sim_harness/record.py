@@ -87,3 +87,51 @@ def jacobian_conditions(run, every=25):
         conds.append(cspace.condition_numbers(c, g))
     return {key: {"start": conds[0][key], "end": conds[-1][key], "max": max(x[key] for x in conds)}
             for key in ("J1", "J2")}
+
+
+ROD_SOURCES = {
+    "mujoco": "MuJoCo's own constraint forces (efc_force of each rod's connect, on its axis)",
+    "statics": "the statics at the kinematic world's posture (statics.py)",
+}
+
+
+def _statics_at(g, body, a, n):
+    """The 6 axial rod forces [N] (+ compression) of a recorded posture; nan where unbounded."""
+    from sim_harness.worlds import statics
+    ax, ay = list(a[0::2]), list(a[1::2])
+    nx, ny, nz = list(n[0::3]), list(n[1::3]), list(n[2::3])
+    f = statics.fast_forces(ax, ay, nx, ny, nz, g, body)
+    if f is not None:
+        return tuple(f)
+    import numpy as np
+    st = statics.solve(np.column_stack([ax, ay]), np.column_stack([nx, ny, nz]), g, body)
+    return (float("nan"),) * 6 if st.unbounded else tuple(float(v) for v in st.forces_n)
+
+
+def rod_force_series(run):
+    """Each rod's axial force [N] against time, compression positive (as statics.py), of a
+    recorded run: {"t": [s], "forces": [(f0..f5)], "source": "mujoco" | "statics", "label",
+    "statics_t", "statics": [(f0..f5)]}. A world that computes its own rod forces (MuJoCo:
+    runner.Trace.rods, at metrics.STATICS_HZ) gives "forces" and, beside them at the same ticks,
+    the statics at its posture ("statics"); the kinematic world gives the statics at its posture
+    every tick (and no second series). nan where a posture is singular (unbounded forces)."""
+    tr, sc = run.trace, run.scenario
+    g, body = sc.geometry, sc.body_params()
+    out = {"t": [], "forces": [], "statics_t": [], "statics": []}
+    if tr.rods:
+        out["source"] = "mujoco"
+        index = {t: k for k, t in enumerate(tr.t)}
+        for t, f in tr.rods:
+            out["t"].append(t)
+            out["forces"].append(f)
+            k = index.get(t)
+            if k is not None:
+                out["statics_t"].append(t)
+                out["statics"].append(_statics_at(g, body, tr.agents[k], tr.nodes[k]))
+    else:
+        out["source"] = "statics"
+        for t, a, n in zip(tr.t, tr.agents, tr.nodes):
+            out["t"].append(t)
+            out["forces"].append(_statics_at(g, body, a, n))
+    out["label"] = ROD_SOURCES[out["source"]]
+    return out

@@ -12,21 +12,30 @@ from shared_algo import omni
 from shared_algo.controller import CONTROLLERS, make_controller
 from shared_algo.params import N_AGENTS
 from shared_algo.sensing import Measurement, PackState, sense
-from sim_harness.metrics import Metrics
+from sim_harness.metrics import STATICS_HZ, Metrics
 from sim_harness.placement import start_configuration
 
 
 class Trace:
     """Per-tick record of a run. t [s]; tilt [deg]; agents [(x0, y0, ..., x5, y5)] [m];
-    nodes [(x0, y0, z0, ..., z2)] [m]."""
+    nodes [(x0, y0, z0, ..., z2)] [m]; rods [(t, (f0, ..., f5))] [s, N]: the world's own axial
+    rod forces (+ compression), every `rod_every`-th tick, from a world that computes them
+    (pack.rod_forces(): MuJoCo's constraint forces); empty for the kinematic world, whose forces
+    are the statics of its postures (sim_harness.record.rod_force_series)."""
 
-    def __init__(self):
+    def __init__(self, rod_every=5):
         self.t = []
         self.tilt = []
         self.agents = []
         self.nodes = []
+        self.rods = []
+        self.rod_every = max(1, int(rod_every))
 
     def add(self, t, tilt, pack):
+        if len(self.t) % self.rod_every == 0:
+            forces = getattr(pack, "rod_forces", None)
+            if forces is not None:
+                self.rods.append((t, tuple(float(f) for f in forces())))
         self.t.append(t)
         self.tilt.append(tilt)
         self.agents.append(tuple(v for i in range(N_AGENTS) for v in (pack.ax[i], pack.ay[i])))
@@ -222,7 +231,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     rod_m = g["rod_m"]
     joint_z = g["joint_z_m"]
     metrics = Metrics(sc, g, goal)
-    trace = Trace() if record else None
+    # the world's own rod forces at the statics' rate (sim_harness.metrics.STATICS_HZ)
+    trace = Trace(rod_every=max(1, int(round(sc.rate_hz / STATICS_HZ)))) if record else None
     vel = [0.0] * (2 * N_AGENTS)
     stale = [0] * N_AGENTS
     timeout_ticks = max(1, int(round(0.25 * sc.rate_hz)))  # firmware stops after 250 ms of silence

@@ -85,11 +85,17 @@ def failure_times(run):
 
 
 def run_figure(run, path):
-    """Top view (with the planned route, if any) and tilt-versus-time of a recorded run, written
-    to `path` (PNG). Every mark is in a legend; the tilt panel marks the first time below the
-    bound, the time it stays below from, the time the goal is reached, and each failure's time."""
+    """Top view (with the planned route, if any), tilt-versus-time and each rod's axial force
+    versus time (rod_panel) of a recorded run, written to `path` (PNG; its "Description" text
+    chunk lists the panels' titles). Every mark is in a legend; the tilt panel marks the first
+    time below the bound, the time it stays below from, the time the goal is reached, and each
+    failure's time."""
     sc, tr, m = run.scenario, run.trace, run.metrics
-    fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 6.2), gridspec_kw={"width_ratios": [1.3, 1]})
+    fig = plt.figure(figsize=(12, 8.4))
+    grid = fig.add_gridspec(2, 2, width_ratios=[1.3, 1])
+    top = fig.add_subplot(grid[:, 0])
+    tilt = fig.add_subplot(grid[0, 1])
+    rods = fig.add_subplot(grid[1, 1], sharex=tilt)
     for x, y, r in sc.discs:
         top.add_patch(Circle((x, y), r, color=OBSTACLE_COLOUR, alpha=0.6))
     for poly in sc.polygons:
@@ -158,15 +164,44 @@ def run_figure(run, path):
                                                  "success" if not m.failures() else "FAILED"))
     tilt.legend(fontsize=7, loc="upper right")
     tilt.grid(alpha=0.3)
+    rod_panel(rods, run)
     fails = m.failures()
     if fails:
         from sim_harness.failures import EXPLAIN
         fig.text(0.01, 0.005, "\n".join("%s: %s" % (k, EXPLAIN[k][0]) if k in EXPLAIN else k for k in fails),
                  fontsize=7, color="tab:red", va="bottom", wrap=True)
     fig.tight_layout(rect=(0, 0.03 * len(fails), 1, 1))
-    fig.savefig(path, dpi=110)
+    panels = " | ".join(a.get_title() for a in fig.axes)
+    fig.savefig(path, dpi=110, metadata={"Description": "panels: " + panels})
     plt.close(fig)
     return path
+
+
+def rod_panel(ax, run):
+    """Each rod's axial force against time on `ax`, compression positive (statics.py), coloured
+    as its robot; the source in the title and legend (record.rod_force_series): MuJoCo's own
+    constraint forces, with the statics at MuJoCo's posture dashed beside them, or the statics
+    at the kinematic world's posture."""
+    from sim_harness.record import rod_force_series
+    series = rod_force_series(run)
+    t = series["t"]
+    for i in range(N_AGENTS):
+        ax.plot(t, [f[i] for f in series["forces"]], color=AGENT_COLOURS[i], lw=1,
+                label="rod %d (robot %d)" % (i, i))
+    if series["statics"]:
+        for i in range(N_AGENTS):
+            ax.plot(series["statics_t"], [f[i] for f in series["statics"]], color=AGENT_COLOURS[i],
+                    lw=0.8, ls="--", alpha=0.8)
+        ax.plot([], [], color="dimgrey", lw=0.8, ls="--", label="statics at MuJoCo's posture")
+    ax.axhline(0.0, color="black", lw=0.8)
+    ax.plot([], [], ls="none", label="solid: " + series["label"])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("axial rod force [N], + compression")
+    ax.set_title("rod forces: %s" % ("MuJoCo's constraint forces" if series["source"] == "mujoco"
+                                     else "statics at the kinematic posture"))
+    ax.legend(fontsize=6, loc="best", ncol=2)
+    ax.grid(alpha=0.3)
+    return series
 
 
 def first_below_histogram(studies, path, tick_s=0.02, bins=30):
