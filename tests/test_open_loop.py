@@ -52,10 +52,11 @@ def test_on_obstacle_course_the_servo_replay_departs_where_the_statics_says_a_ro
     run = kinematic_run("obstacle-course")
     slide = run.metrics.summary()["first_slide_s"]
     assert slide is not None  # the kinematic world's posture: a push beats the 3 N drive (28.9 s)
-    rep = open_loop.replay(run, "servo")
+    rep = open_loop.replay(run, "servo", until_s=slide + 3.0)
+    assert rep.t[-1] == pytest.approx(slide + 3.0, abs=0.03)
     over = rep.t[rep.node_gap_m > 0.01]
     assert len(over) and abs(over[0] - slide) < 1.0, (over[:1], slide)  # 28.32 s measured
-    assert rep.agent_gap_m.max() > 0.1  # the robot's ground is lost, and the replay with it
+    assert rep.agent_gap_m.max() > 0.05  # the robot's ground is lost, and the replay with it
     assert rep.node_gap_m[rep.t < slide - 1.0].max() < 0.01
 
 

@@ -74,10 +74,11 @@ def _joints(world):
     return out
 
 
-def replay(run, drive="servo", body=None):
+def replay(run, drive="servo", body=None, until_s=None):
     """Drive MuJoCo's robots along `run`'s recorded agent paths (a kinematic runner.run with its
     trace), by `drive` ("exact" or "servo"); body: the physical parameters (default: the
-    scenario's). Returns a Replay."""
+    scenario's); until_s: stop after this recorded time (default: the whole run). Returns a
+    Replay."""
     if drive not in DRIVES:
         raise ValueError("drive: %r (known: %s)" % (drive, ", ".join(DRIVES)))
     sc, tr = run.scenario, run.trace
@@ -97,6 +98,8 @@ def replay(run, drive="servo", body=None):
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ACTUATION
     t_out, node_gap, agent_gap, anchor = [], [], [], []
     for k in range(1, len(tr.t)):
+        if until_s is not None and tr.t[k] > until_s:
+            break
         a0, a1 = tr.agents[k - 1], tr.agents[k]
         if drive == "servo":
             world.move_agents(list(a1[0::2]), list(a1[1::2]))
