@@ -2,7 +2,8 @@
 instances on the real MicroPython unix port, their wheel speeds (through the forward omniwheel
 kinematics) the velocity set-points of MuJoCo's drive servos, their measurements from the one
 sensing function reading MuJoCo's state. In lockstep the run is the pure MuJoCo simulation's, to
-float32 on the wire: 4.6e-9 m (agents) and 1.4e-9 m (nodes) on `balance`, measured."""
+float32 on the wire: 4.6e-9 m (agents) and 1.4e-9 m (nodes) on `balance`, measured (offboard
+4.0e-9 m; lab-balance 5.1e-9 m)."""
 import json
 
 import pytest
@@ -23,9 +24,12 @@ def node_gap(a, b):
     return max(abs(x - y) for ta, tb in zip(a.nodes, b.nodes) for x, y in zip(ta, tb))
 
 
-def test_lockstep_balance_in_mujoco_succeeds_and_is_the_pure_mujoco_simulation():
+@pytest.mark.parametrize("mode", ["onboard", "offboard"])
+def test_lockstep_balance_in_mujoco_succeeds_and_is_the_pure_mujoco_simulation(mode):
+    # onboard: the robots run the controller; offboard: the host does and sends velocities
     sc = scenario.load("balance")
-    s, trace = hil.run_hil(sc, world="mujoco")
+    s, trace = hil.run_hil(sc, world="mujoco", mode=mode)
+    assert s["mode"] == mode
     assert s["success"], s["failures"]
     assert s["world"] == "mujoco" and "micropython" in s["interpreter"]
     ticks = int(round(sc.duration_s * sc.rate_hz))
