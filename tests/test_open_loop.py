@@ -78,6 +78,10 @@ def test_the_tool_prints_each_drives_row():
     assert "| never / never |" in exact
     gap_mm = float(exact.split("|")[2].split()[0])
     assert 0.0 < gap_mm < 1.0
+    bad = subprocess.run([sys.executable, str(ROOT / "tools" / "open_loop_replay.py"), "--scenario", "nope"],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert bad.returncode == 1 and bad.stderr.startswith("open_loop_replay: --scenario: nope: no such scenario")
+    assert len(bad.stderr.splitlines()) == 1
 
 
 def open_loop_rows():

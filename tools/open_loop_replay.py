@@ -52,7 +52,10 @@ def main():
     ap.add_argument("--scenario", action="append", help="built-in scenario (repeatable; default balance, obstacle-course)")
     args = ap.parse_args()
     for name in args.scenario or ("balance", "obstacle-course"):
-        sc = scenario.load(name)
+        try:
+            sc = scenario.load(name)
+        except scenario.ScenarioError as e:
+            sys.exit("open_loop_replay: --scenario: %s" % e)
         run = runner.run(sc)
         s = run.metrics.summary()
         slide = s.get("first_slide_s")

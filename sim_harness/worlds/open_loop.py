@@ -16,8 +16,6 @@ Two drives, to tell apart what each part of the MuJoCo world contributes:
 Positions are read after mj_kinematics at the end of each tick (mj_step leaves xpos one
 physics step behind qpos). numpy and mujoco; host only."""
 
-import math
-
 import mujoco
 import numpy as np
 
@@ -125,7 +123,3 @@ def replay(run, drive="servo", body=None, until_s=None):
 def check(run, body=None):
     """Both drives on one recorded run: {"exact": Replay.summary(), "servo": ...}."""
     return {d: replay(run, d, body).summary() for d in DRIVES}
-
-
-def fmt_mm(v):
-    return "%.3f mm" % (1000.0 * v) if math.isfinite(v) else "inf"
