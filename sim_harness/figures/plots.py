@@ -194,12 +194,13 @@ def rod_panel(ax, run):
                     lw=0.8, ls="--", alpha=0.8)
         ax.plot([], [], color="dimgrey", lw=0.8, ls="--", label="statics at MuJoCo's posture")
     ax.axhline(0.0, color="black", lw=0.8)
-    ax.plot([], [], ls="none", label="solid: " + series["label"])
+    ax.plot([], [], ls="none", label="solid: %s" % ("MuJoCo, efc_force on the rod's axis" if series["source"] == "mujoco"
+                                                   else "statics.py at the recorded posture"))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("axial rod force [N], + compression")
     ax.set_title("rod forces: %s" % ("MuJoCo's constraint forces" if series["source"] == "mujoco"
                                      else "statics at the kinematic posture"))
-    ax.legend(fontsize=6, loc="best", ncol=2)
+    ax.legend(fontsize=6, loc="best", ncol=3)
     ax.grid(alpha=0.3)
     return series
 
