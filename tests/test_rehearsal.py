@@ -5,6 +5,7 @@ deploy`, the fake Motive over NatNet, the relay from the pack file; the operator
 `start` and `estop` from other processes, as from another terminal. Then SIGTERM: every process
 the rehearsal started is gone. The pack file's other readers (`pack relay`, `pack provision`)
 and the refusals before anything moves are checked without boards."""
+import json
 import os
 import pathlib
 import re
@@ -38,7 +39,7 @@ def pack_text(ports, preset="paper-sim", extra="", robot_extra=None):
         i, p, (robot_extra or {}).get(i, "")) for i, p in enumerate(ports))
     return ('[pack]\nwifi_ssid = "pack-lab"\nmode = "onboard"\ncontroller = "toggle"\npreset = "%s"\n'
             'motor_pins = [[25, 26], [27, 14], [32, 33]]\n%s'
-            '[relay]\nrate_hz = 50\ntilt_stop_deg = 30\nframe_timeout_ms = 500\n'  # 2 shared cores
+            '[relay]\nrate_hz = 50\ntilt_stop_deg = 30\nframe_timeout_ms = 2000\n'  # 2 cores shared with other jobs
             '[mocap]\nserver_ip = "127.0.0.1"\nmulticast = false\n%s' % (preset, robots, extra))
 
 
@@ -185,10 +186,18 @@ def gone(pid):
         return True
 
 
+SHORT = re.compile(r"^ *\d+s \| tilt [\d.]+ deg \| running (\d)/6 \| mocap")
+
+
 @pytest.mark.usefixtures("micropython")
-def test_the_lab_day_rehearsed_closed_loop(lab):
+def test_the_lab_day_rehearsed_closed_loop(lab, tmp_path):
+    from mcap.reader import make_reader
+
+    from host.relay.status import SHORT_MAX
     env, path = lab
-    proc = subprocess.Popen([sys.executable, "-u", "-m", "host.cli", "rehearse", "--pack", str(path)],
+    session = tmp_path / "session.mcap"
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "host.cli", "rehearse", "--pack", str(path),
+                             "--record", str(session)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = Lines(proc)
     try:
@@ -214,7 +223,8 @@ def test_the_lab_day_rehearsed_closed_loop(lab):
         out.wait(r"robots 0 1 2 3 4 5 estop", 5)
         stopped = out.wait(r"^rehearse: every agent stopped: estop; ([\d.]+) s after", 5)
         assert float(stopped.group(1)) < 1.0
-        out.wait(r"r0 \d+Hz tel [\d.]+s \[estop\]", 5)  # the relay's own status line says so too
+        out.wait(r"\| running 0/6 \|", 5)  # the relay's own (short) status line says so too
+        out.wait(r"^operator: estop from pack estop \(sender 241\) .* acknowledged by 0 1 2 3 4 5$", 5)
 
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0, out.text()[-2000:]
@@ -228,4 +238,20 @@ def test_the_lab_day_rehearsed_closed_loop(lab):
     pids = [int(p) for p in ended.group(1).split()]
     assert set(board_pids) <= set(pids) and ended.group(2) == ended.group(3)
     assert all(gone(p) for p in pids), [p for p in pids if not gone(p)]
+    # the relay talks as `pack relay` does: a short line, warnings on lines of their own, a summary
+    lines = out.lines
+    short = [ln for ln in lines if SHORT.match(ln)]
+    assert len(short) >= 3 and all(len(ln) <= SHORT_MAX for ln in short), short
+    assert not any("WARNING" in ln or "missed" in ln for ln in short), short  # not the long line
+    assert not any(ln.startswith("mocap ") for ln in lines)  # nor the long line's start
+    summary = lines[lines.index(next(ln for ln in lines if ln.startswith("relay summary: "))):]
+    assert all(re.search(r"robot %d: \d+ packets sent, \d+ missed, \d+ rejected, estop" % i, "\n".join(summary))
+               for i in range(6)), summary
+    assert "  operator commands: 3 (in the recording's /pack/operator)" in summary, summary
+    assert "  recording: %s" % session in summary, summary
+    # ... and the operator's commands are in the session's recording: who pressed what, who acknowledged
+    with open(session, "rb") as f:
+        ops = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages() if ch.topic == "/pack/operator"]
+    assert [(o["command"], o["tool"], o["acknowledged"]) for o in ops] == [
+        (c, "pack %s (sender 241)" % c, [0, 1, 2, 3, 4, 5]) for c in ("arm", "start", "estop")], ops
     print("level %.2f s after start; stopped %.2f s after estop" % (settle_s, float(stopped.group(1))))

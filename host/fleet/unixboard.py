@@ -10,7 +10,10 @@ raw (no echo, no line editing), so the bytes are what a UART would carry. A boar
 app: UnixBoard(folder, ("-i", "main.py"), isig=True, ready=b"pack-0: ") - Ctrl-C on the line
 interrupts it (SIGINT, as a UART Ctrl-C on the ESP32) and -i leaves a REPL, as on the ESP32;
 with isig=False a Ctrl-C is just a byte the running app never reads: a board that cannot be
-entered.
+entered. on_output(data) (bytes, from the board's thread) gets everything the board prints
+after its banner, client or no client, so nothing waits in the pty for a reader that never
+comes (a full pty blocks the board's print, and with it the app); env: the board's environment
+(PACK_DEBUG=1 makes hal_unix print each change of its virtual motors).
 
 The board's folder holds what a robot's flash holds, its key.hex and its config.json (the WiFi
 password) among it: it is made 0700, and the board writes every file 0600 (micropython runs
@@ -60,7 +63,8 @@ def _controlling_tty():
 
 
 class UnixBoard:
-    def __init__(self, folder, args=(), isig=False, ready=b">>> ", heap="2M", ready_s=10.0):
+    def __init__(self, folder, args=(), isig=False, ready=b">>> ", heap="2M", ready_s=10.0, env=None,
+                 on_output=None):
         exe = find_micropython()
         if exe is None:
             raise RuntimeError("micropython (the unix port) not found")
@@ -75,7 +79,7 @@ class UnixBoard:
             termios.tcsetattr(slave, termios.TCSANOW, mode)
         self.proc = subprocess.Popen([exe, "-X", "heapsize=" + heap, *args], stdin=slave,
                                      stdout=slave, stderr=slave, cwd=self.folder, close_fds=True,
-                                     preexec_fn=_controlling_tty)
+                                     preexec_fn=_controlling_tty, env=env)
         os.close(slave)
         self.master = master
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -84,6 +88,7 @@ class UnixBoard:
         self.server.listen(1)
         self.url = "socket://127.0.0.1:%d" % self.server.getsockname()[1]
         self.banner = self._read_until(ready, ready_s)
+        self.on_output = on_output
         self._stop = False
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
@@ -102,8 +107,14 @@ class UnixBoard:
 
     def _serve(self):
         while not self._stop:
-            r, _, _ = select.select([self.server], [], [], 0.1)
-            if not r:
+            watch = [self.server] if self.on_output is None else [self.server, self.master]
+            r, _, _ = select.select(watch, [], [], 0.1)
+            if self.master in r:
+                try:
+                    self.on_output(os.read(self.master, 4096))
+                except OSError:  # the board has ended
+                    return
+            if self.server not in r:
                 continue
             try:
                 conn, _ = self.server.accept()
@@ -122,7 +133,10 @@ class UnixBoard:
                         return  # client gone; the REPL stays where it is
                     os.write(self.master, data)
                 if self.master in r:
-                    conn.sendall(os.read(self.master, 4096))
+                    data = os.read(self.master, 4096)
+                    if self.on_output is not None:
+                        self.on_output(data)
+                    conn.sendall(data)
             except OSError:
                 return
 

@@ -125,7 +125,8 @@ class Reporter:
                 "-" if r.get("rejected") is None else r["rejected"],
                 r.get("state") or "never heard from",
                 ", stopped: %s" % r["stopped_for"] if r.get("stopped_for") else ""))
-        out.append("  operator commands: %d (in the recording's /pack/operator)" % self.commands)
+        out.append("  operator commands: %d (%s)" % (
+            self.commands, "in the recording's /pack/operator" if recording else "not recorded: no --record"))
         if self.stop:
             out.append("  pack stopped: " + self.stop)
         if self.active:

@@ -6,10 +6,17 @@ with the pack key and the configs `pack provision` made; the wire (signed UDP on
 each robot's address and port from the pack file); NatNet (host/standin/fake_motive.py, NatNet
 4.1 unicast, read by the relay's own NatNetSource); the relay (host.relay.relay.Relay, built
 from the same pack file as `pack relay --config pack.toml`, run by relay.run, status lines and
-all). What is simulated: the motors (each board's virtual motors; the wheel speeds it reports
-in its telemetry move its agent through the forward omniwheel kinematics, hil.wheel_velocity),
+all). What is simulated: the motors (each board's virtual motors: its app runs with PACK_DEBUG=1,
+so hal_unix prints each change of the wheel speeds on the board's console, and the agent moves
+at the new speed from that moment, through the forward omniwheel kinematics,
+hil.wheel_velocity; the telemetry's wheels, at 10 Hz, lagged the command by up to 100 ms, and
+the toggle rule does not survive such a drive lag: 1 rehearsal in 8 ran away to a blocked tilt),
 the room (sim_harness's kinematic pack: the load on its six agents, a scenario's start and
 obstacles) and the WiFi (loopback: no loss, no delay).
+
+The relay talks as `pack relay` does (host/relay/status.py: the short line, each warning
+once, the summary; --verbose: the long line), reads the operator's log (host/fleet/oplog.py)
+and, with --record, records the session, the operator's commands included.
 
 The operator works it from another terminal with the fleet commands, against the stand-in
 boards' addresses (those of the pack file): `pack arm --pack pack.toml`, `pack start`, `pack
@@ -63,8 +70,18 @@ class RehearsalError(PackError):
     """A rehearsal that cannot start; one line."""
 
 
+_SAY = threading.Lock()
+
+
+def line_out(text):
+    """One line, whole (the boards' threads say their consoles' lines too)."""
+    with _SAY:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+
+
 def say(text):
-    print("rehearse: " + text, flush=True)
+    line_out("rehearse: " + text)
 
 
 # ---- what to rehearse: the pack file's tables, checked ------------------------------------------
@@ -151,8 +168,11 @@ def check_robots(cfg, provisioned):
 # ---- the room ----------------------------------------------------------------------------------
 class World:
     """The simulated room: scenario sc's load on its six agents (sim_harness's kinematic pack),
-    each agent moved by the wheel speeds its robot last reported, over wall-clock time; served
-    as Motive's rigid bodies, named as the relay's config names them."""
+    each agent moved, over wall-clock time, at the velocity its robot's virtual motors were last
+    set to (set_wheels: from the board's console as the motors change, so the world follows a
+    command at once, as a real drive would, not at the next 10 Hz telemetry); served as Motive's
+    rigid bodies, named as the relay's config names them, each frame the world as it is then
+    (advance). Board threads set the motors, the fake Motive's thread advances: one lock."""
 
     def __init__(self, sc, cfg):
         from sim_harness.placement import start_configuration
@@ -160,32 +180,91 @@ class World:
         self.sc, self.pack, self.headings = sc, start.pack, start.headings
         self.names = {"robots": [r.body for r in cfg.robots], "corners": list(cfg.corner_bodies),
                       "obstacles": [n for n, _r in cfg.obstacle_bodies]}
+        self.index = {r.id: i for i, r in enumerate(cfg.robots)}  # robot id -> its agent
         self.omni = omni.Omni()
+        self.lock = threading.Lock()
         self.speed = [0.0] * N_AGENTS
-        self.t0 = self.at = time.monotonic()
+        self.vel = [(0.0, 0.0)] * N_AGENTS
+        self.moved = [[0.0, 0.0] for _ in range(N_AGENTS)]  # travel not yet given to the pack
+        self.t0 = time.monotonic()
+        self.since = [self.t0] * N_AGENTS
         self.bodies = motive_world.pack_bodies(sc, self.pack, self.headings, self.names)
 
     def tilt_deg(self):
-        return self.pack.tilt_deg()
+        with self.lock:
+            return self.pack.tilt_deg()
 
-    def step(self, wheels, now=None):
-        """Move each agent i by wheels[i] (rad/s x3, or None: not heard yet) since the last step."""
-        now = time.monotonic() if now is None else now
-        dt, self.at = now - self.at, now
-        p = self.pack
-        ax, ay = list(p.ax), list(p.ay)
-        for i in range(N_AGENTS):
-            vx, vy = wheel_velocity(self.omni, wheels[i], self.headings[i]) if wheels[i] else (0.0, 0.0)
-            self.speed[i] = (vx * vx + vy * vy) ** 0.5
-            ax[i] += vx * dt
-            ay[i] += vy * dt
+    def _carry(self, i, now):
+        dt = now - self.since[i]
         if dt > 0:
-            p.move_agents(ax, ay)
-        self.bodies = motive_world.pack_bodies(self.sc, p, self.headings, self.names)  # one swap: the
-        # fake Motive's thread reads whichever list is there
+            self.moved[i][0] += self.vel[i][0] * dt
+            self.moved[i][1] += self.vel[i][1] * dt
+            self.since[i] = now
+
+    def set_wheels(self, robot_id, wheels, now=None):
+        """Robot robot_id's virtual motors are now at wheels (rad/s x3): its agent has moved at
+        the old velocity until now, and moves at the new one from now."""
+        i = self.index[robot_id]
+        with self.lock:
+            self._carry(i, time.monotonic() if now is None else now)
+            vx, vy = wheel_velocity(self.omni, wheels, self.headings[i])
+            self.vel[i] = (vx, vy)
+            self.speed[i] = (vx * vx + vy * vy) ** 0.5
+
+    def advance(self, now=None):
+        """The world at `now`: each agent moved by what its velocities carried it since the
+        last advance (piecewise, exactly), the load with them (Eq. 5) -> Motive's bodies."""
+        with self.lock:
+            now = time.monotonic() if now is None else now
+            p = self.pack
+            ax, ay = list(p.ax), list(p.ay)
+            moved = False
+            for i in range(N_AGENTS):
+                self._carry(i, now)
+                dx, dy = self.moved[i]
+                if dx or dy:
+                    ax[i] += dx
+                    ay[i] += dy
+                    self.moved[i] = [0.0, 0.0]
+                    moved = True
+            if moved:
+                p.move_agents(ax, ay)
+                self.bodies = motive_world.pack_bodies(self.sc, p, self.headings, self.names)
+            return self.bodies
 
     def fastest(self):
         return max(self.speed)
+
+
+class Console:
+    """One board's console, fed by its thread (UnixBoard on_output): each `wheels a b c` line
+    (hal_unix with PACK_DEBUG=1: its virtual motors changed) sets the agent's motors in the
+    world; any other line (the app's own: "pack-3: estop ...") is said."""
+
+    MAX_LINE = 4096
+
+    def __init__(self, robot_id, world, out=say):
+        self.robot_id, self.world, self.out = robot_id, world, out
+        self.buf = b""
+
+    def __call__(self, data):
+        self.buf += data
+        *lines, self.buf = self.buf.split(b"\n")
+        if len(self.buf) > self.MAX_LINE:  # not a line of ours: said cut
+            lines.append(self.buf)
+            self.buf = b""
+        for raw in lines:
+            line = raw.decode("utf-8", "replace").strip()
+            if line.startswith("wheels "):
+                try:
+                    w = [float(x) for x in line.split()[1:4]]
+                except ValueError:
+                    w = []
+                if len(w) == 3:
+                    self.world.set_wheels(self.robot_id, w)
+                    continue
+            if line:
+                self.out("robot %d console: %s" % (self.robot_id, line[:200]))
 
 
 class Watch:
@@ -237,16 +316,14 @@ class Watch:
 
 
 class Stepping:
-    """The source the relay polls: the room moves (by the wheel speeds the relay's telemetry
-    last brought) and the watch looks, then the NatNet source is polled as usual."""
+    """The source the relay polls: the watch looks, then the NatNet source is polled as usual
+    (the room moves on its own: the boards' motors set it, each fake Motive frame advances it)."""
 
-    def __init__(self, source, world, relay, watch):
-        self.source, self.world, self.relay, self.watch = source, world, relay, watch
+    def __init__(self, source, watch):
+        self.source, self.watch = source, watch
 
     def poll(self, timeout_s):
-        now = time.monotonic()
-        self.world.step([ln.telemetry["wheels"] if ln.telemetry else None for ln in self.relay.links], now)
-        self.watch(now)
+        self.watch(time.monotonic())
         return self.source.poll(timeout_s)
 
     def __getattr__(self, name):  # body_names, frames_received, news, finished: the source's
@@ -254,11 +331,13 @@ class Stepping:
 
 
 # ---- the boards ------------------------------------------------------------------------------
-def start_boards(cfg, folder, mpy, heap=ROBOT_HEAP, boards=None, out=say, at_once=3):
+def start_boards(cfg, folder, mpy, heap=ROBOT_HEAP, boards=None, out=say, at_once=3, console=None):
     """Six stand-in boards: each a unix-port REPL deployed by `pack deploy` itself (a process of
     its own per board, --resume, at_once of them at a time), then started again running main.py
     (the reset after a deploy), ready when its banner says idle. Each board and each deploy
-    process is in `boards` (a Boards) as soon as it exists, so an interrupt finds it to kill."""
+    process is in `boards` (a Boards) as soon as it exists, so an interrupt finds it to kill.
+    console(robot id) -> the board's on_output (a Console): its app runs with PACK_DEBUG=1, so
+    that it prints each change of its virtual motors there."""
     from host.fleet.unixboard import UnixBoard
     boards = Boards() if boards is None else boards
     repls = {r.id: boards.add(UnixBoard(os.path.join(folder, "board%d" % r.id), heap=heap)) for r in cfg.robots}
@@ -283,7 +362,9 @@ def start_boards(cfg, folder, mpy, heap=ROBOT_HEAP, boards=None, out=say, at_onc
         repl = repls[r.id]
         repl.close()
         boards.remove(repl)
-        b = boards.add(UnixBoard(repl.folder, ("-i", "main.py"), isig=True, ready=b"pack-%d: " % r.id, heap=heap))
+        b = boards.add(UnixBoard(repl.folder, ("-i", "main.py"), isig=True, ready=b"pack-%d: " % r.id, heap=heap,
+                                 env=dict(os.environ, PACK_DEBUG="1") if console else None,
+                                 on_output=console(r.id) if console else None))
         b.rid = r.id
         banner = b.banner.decode("utf-8", "replace")
         if "pack-%d: idle" % r.id not in banner:
@@ -387,18 +468,29 @@ def do_rehearse(args):
     running = []
     ends = [x for x in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if x is not None]
     old_handlers = {x: signal.signal(x, end) for x in ends}
-    boards, fake, source, sock, r, watch, live = Boards(), None, None, None, None, None, None
+    boards, fake, source, sock, r, watch, live, rec = Boards(), None, None, None, None, None, None, None
+    from host.fleet import oplog
+    from host.relay.status import Reporter
+    report = None  # made as the relay starts: its clock is the session's
+    record = getattr(args, "record", None)
     t_begin = time.monotonic()
     try:
         say("%s: %s, %s %s/%s; world %s; deploying six stand-in boards in %s%s" % (
             cfg.path, cfg.kind, cfg.mode, cfg.controller, cfg.preset, sc.name, folder,
             " (.mpy)" if s["mpy"] else ""))
-        start_boards(cfg, folder, s["mpy"], boards=boards)
+        if record:
+            from host.relay.recording import Recorder, RecordingError
+            try:
+                rec = Recorder(record, config=cfg)
+            except RecordingError as e:
+                raise RehearsalError(str(e)) from None
+        world = World(sc, cfg)
+        start_boards(cfg, folder, s["mpy"], boards=boards, console=lambda rid: Console(rid, world))
         by_id = {b.rid: b for b in boards}
         say("boards: %s" % ", ".join("robot %d %s:%d (micropython pid %d, %s)" % (
             rb.id, rb.host, rb.port, by_id[rb.id].proc.pid, by_id[rb.id].url) for rb in cfg.robots))
-        world = World(sc, cfg)
-        fake = FakeMotive(lambda t: world.bodies, version=(4, 1), rate_hz=s["mocap_hz"], command_port=0,
+        world.t0 = time.monotonic()  # the room's clock starts with its first frame
+        fake = FakeMotive(lambda t: world.advance(), version=(4, 1), rate_hz=s["mocap_hz"], command_port=0,
                           data_port=0, multicast=False, interface="127.0.0.1",
                           max_duration_s=30 * 24 * 3600.0)  # a lab day, and more
         fake.start(args.duration_s + 30.0 if args.duration_s else None)
@@ -411,8 +503,8 @@ def do_rehearse(args):
         sock.bind(("127.0.0.1", 0))
         sock.setblocking(False)
         live = None if args.live is None else feeds.start(args.live, "rehearse", print_fn=say)
-        r = relay_mod.Relay(cfg, key, sock=sock, recorder=None if live is None else feeds.RelayFeed(live))
-        if live is not None:
+        r = relay_mod.Relay(cfg, key, sock=sock, recorder=rec if live is None else feeds.RelayFeed(live, rec))
+        if r.recorder is not None:
             r.recorder.attach(r)
         source.open()
         watch = Watch(world, r)
@@ -425,8 +517,9 @@ def do_rehearse(args):
         say("in another terminal: pack arm%s && pack start%s; pack estop%s; Ctrl-C here ends it"
             % (flag, flag, flag))
         running.append(True)
-        relay_mod.run(r, Stepping(source, world, r, watch), duration_s=args.duration_s,
-                      stop=lambda: asked)
+        report = Reporter(verbose=getattr(args, "verbose", False), long_line=relay_mod.status_line)
+        relay_mod.run(r, Stepping(source, watch), duration_s=args.duration_s, stop=lambda: asked,
+                      report=report, operator=oplog.Tail(), print_fn=line_out)
     except (mocap.MocapError, NatNetError, OSError, relay_mod.AddressError, RuntimeError) as e:
         raise RehearsalError(str(e)) from None
     except KeyboardInterrupt:
@@ -441,6 +534,13 @@ def do_rehearse(args):
                     c.close()
                 except OSError:
                     pass
+        if rec is not None:
+            from host.relay.recording import RecordingError
+            try:
+                rec.close()
+            except RecordingError as e:
+                print("pack: rehearse: recording: %s" % e, file=sys.stderr)
+                record = None
         pids = close_boards(boards)
         if own:
             shutil.rmtree(folder, ignore_errors=True)
@@ -449,8 +549,9 @@ def do_rehearse(args):
             say("ended%s after %.1f s: every robot sent a stop; every process it started killed (pids %s: %d of %d gone)" % (
                 " by %s" % asked[0] if asked else "", time.monotonic() - t_begin,
                 " ".join(map(str, pids)), len(gone), len(pids)))
-    if r is not None:
-        print(relay_mod.status_line(r.status()), flush=True)
+    if report is not None:
+        for line in report.lines(r.status()) + report.summary(record if rec is not None else None):
+            line_out(line)
     if watch is not None:
         say("summary: %d frames; level after start: %s; stopped after estop/stop: %s; lowest tilt %.2f deg" % (
             r.frames, "never" if watch.level_s is None else "%.2f s" % watch.level_s,
@@ -469,6 +570,10 @@ def add_rehearse(p):
     p.add_argument("--no-mpy", action="store_true", help="deploy the modules as source (default: .mpy)")
     p.add_argument("--duration-s", type=float, help="end after this long (default: until Ctrl-C)")
     p.add_argument("--boards", help="folder of the six boards' flash (default: a temporary one, removed)")
+    p.add_argument("--verbose", action="store_true",
+                   help="the relay's long status line each second, as pack relay --verbose")
+    p.add_argument("--record", metavar="FILE.mcap",
+                   help="record the session as pack relay --record does (the operator's commands included)")
     add_live_flag(p)
 
 
