@@ -523,37 +523,54 @@ def add_plot(p):
 # ---- fake-motive --------------------------------------------------------------------------
 def do_fake_motive(args):
     from host import natnet
-    from host.standin import fake_motive, motive_world
+    from host.standin import fake_motive, motive_pack, motive_world
     from sim_harness import runner
-    sc = _scenario(args.scenario)
+    pack = motive_pack.pack_argument(args)
+    if pack is not None:  # the world, the bodies' names and where to serve: the pack file's
+        sc, names, serve = motive_pack.from_pack_file(pack, args)
+    else:
+        sc, names = _scenario(args.scenario or "obstacle-course"), None
+        serve = motive_pack.fill({k: getattr(args, k) for k in motive_pack.DEFAULTS})
     try:
         version = natnet.natnet_version(args.natnet)
     except natnet.NatNetError as e:
         raise PackError("--natnet: %s" % e) from None
     run = runner.run(sc)
     try:
-        fake = fake_motive.FakeMotive(motive_world.trace_bodies_fn(run), version=version, rate_hz=args.rate_hz,
-                                      command_port=args.command_port, data_port=args.data_port,
-                                      multicast=args.multicast, interface=args.interface,
-                                      multicast_group=args.multicast_group)
+        fake = fake_motive.FakeMotive(motive_world.trace_bodies_fn(run, names), version=version,
+                                      rate_hz=serve["rate_hz"], command_port=serve["command_port"],
+                                      data_port=serve["data_port"], multicast=serve["multicast"],
+                                      interface=serve["interface"], multicast_group=serve["multicast_group"])
     except OSError as e:
         raise PackError("cannot open sockets on %s (command %d, data %d): %s"
-                        % (args.interface, args.command_port, args.data_port, e)) from None
-    where = "multicast %s:%d" % (fake.multicast_group, fake.data_port) if args.multicast else "unicast"
-    print("fake-motive: %s (%d ticks simulated), NatNet %d.%d, %g Hz, command %s:%d, frames by %s, for %g s"
-          % (sc.name, len(run.trace.t), version[0], version[1], args.rate_hz, args.interface,
-             fake.command_port, where, args.duration_s), flush=True)
-    obstacles = ", obstacle0..obstacle%d (discs)" % (len(sc.discs) - 1) if sc.discs else ""
-    print("  bodies: robot0..robot5, corner0..corner2 (load nodes)%s%s"
-          % (obstacles, "; polygons are not streamed" if sc.polygons else ""), flush=True)
+                        % (serve["interface"], serve["command_port"], serve["data_port"], e)) from None
+    where = "multicast %s:%d" % (fake.multicast_group, fake.data_port) if serve["multicast"] else "unicast"
+    print("fake-motive: %s%s (%d ticks simulated), NatNet %d.%d, %g Hz, command %s:%d, frames by %s, for %g s"
+          % (sc.name, " (preset %s, from %s)" % (sc.preset, pack) if pack else "", len(run.trace.t), version[0],
+             version[1], serve["rate_hz"], serve["interface"], fake.command_port, where, args.duration_s), flush=True)
+    if names is None:
+        obstacles = ", obstacle0..obstacle%d (discs)" % (len(sc.discs) - 1) if sc.discs else ""
+        print("  bodies: robot0..robot5, corner0..corner2 (load nodes)%s%s"
+              % (obstacles, "; polygons are not streamed" if sc.polygons else ""), flush=True)
+    else:
+        print("  bodies, as the pack file's relay names them: %s (robots), %s (load corners)%s" % (
+            " ".join(names["robots"]), " ".join(names["corners"]),
+            ", %s (obstacles)" % " ".join(names["obstacles"]) if names["obstacles"] else ""), flush=True)
     fake_motive.serve_and_report(fake, args.duration_s)
     return 0
 
 
 def add_fake_motive(p):
     from host.standin.fake_motive import add_server_arguments
-    p.add_argument("--scenario", default="obstacle-course", help="the simulated world to serve")
+    p.add_argument("packfile", nargs="?", metavar="PACKFILE",
+                   help="the pack file: its [rehearsal] world and frame rate, its relay's body names, "
+                   "its [mocap] address and ports (flags win); without it, --scenario's world on Motive's defaults")
+    p.add_argument("--pack", metavar="FILE", help="the pack file, as PACKFILE")
+    p.add_argument("--scenario", help="the simulated world to serve (default: the pack file's [rehearsal] "
+                   "scenario or its preset's own; without a pack file obstacle-course)")
     add_server_arguments(p)
+    p.set_defaults(rate_hz=None, command_port=None, data_port=None, interface=None, multicast=None,
+                   multicast_group=None)  # not given: the pack file's, else Motive's own
 
 
 COMMANDS = {

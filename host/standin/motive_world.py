@@ -46,16 +46,16 @@ def pack_bodies(sc, pack, headings, names=None):
                   names)
 
 
-def trace_bodies_fn(run):
+def trace_bodies_fn(run, names=None):
     """bodies_fn(t) for FakeMotive replaying a recorded sim run in real time (holding the last
-    state after its end)."""
+    state after its end); names as bodies() takes them."""
     tr, sc, headings = run.trace, run.scenario, run.start.headings
     dt = 1.0 / sc.rate_hz
 
     def fn(t):
         k = min(len(tr.t) - 1, max(0, int(t / dt)))
         a, n = tr.agents[k], tr.nodes[k]
-        return bodies(sc, a[0::2], a[1::2], headings, [n[3 * j:3 * j + 3] for j in range(3)])
+        return bodies(sc, a[0::2], a[1::2], headings, [n[3 * j:3 * j + 3] for j in range(3)], names)
     return fn
 
 
