@@ -12,7 +12,6 @@ from sim_harness.route import ROUTES
 from host.args import (DURATION_S, RATE_HZ, SEED, TILT_DEG, TRIALS, WORKERS, PackError, add_param_flag,  # noqa: F401
                        add_study_flags, controller, integer, number, out_dir, out_file, param, study_run,
                        write_error, write_json)
-from host.standin import sim_source  # noqa: F401  (registers the `sim` mocap source)
 from host.live.server import add_live_flag
 from sim_harness.failures import explain_all
 from host.studies_cli import add_compare, add_courses, add_figures, do_compare, do_courses, do_figures
@@ -388,6 +387,8 @@ def do_relay(args):
         if args.offboard:
             cfg.mode = "offboard"
         key = cfg.key()
+        if cfg.source == "sim":  # the simulator as a mocap source: imported (and registered) only
+            from host.standin import sim_source  # noqa: F401  when a relay config asks for it
         source = mocap.make_source(cfg.source, **cfg.source_options)
     except (packconfig.PackConfigError, mocap.MocapError) as e:
         raise PackError(str(e)) from None

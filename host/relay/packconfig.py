@@ -335,9 +335,10 @@ def _mocap_section(mc, path):
         raise PackConfigError("%s: mocap: expected a [mocap] table" % path)
     mc = dict(mc)
     source = mc.pop("source", "natnet")
-    if source not in SOURCES:
+    known = set(SOURCES) | set(MOCAP_OPTIONS)  # MOCAP_OPTIONS: `sim` too, registered only once
+    if source not in known:  # something makes one (pack relay imports host.standin.sim_source then)
         raise PackConfigError("%s: mocap.source: unknown mocap source %r (known: %s)"
-                              % (path, source, ", ".join(sorted(SOURCES))))
+                              % (path, source, ", ".join(sorted(known))))
     checks = MOCAP_OPTIONS.get(source)
     if checks is None:  # a source registered by other code: its own checks
         return source, mc

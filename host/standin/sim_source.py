@@ -1,5 +1,6 @@
 """The simulator as a mocap source, `sim` (registered with host.relay.mocap when this module is
-imported, as host/cli.py does): a scenario is simulated once and its
+imported: `pack relay` imports it when its config asks for source "sim", so that the other
+commands, and `import host.cli`, do not pay for the simulator's imports): a scenario is simulated once and its
 bodies (robot0..5, corner0..2, obstacle<k>, pack axes) are handed out as Snapshots at the
 scenario's rate, in real time times `speed` (0: as fast as polled). For running the relay, or
 any tool built on a MocapSource, without a motion-capture system or NatNet in between."""
