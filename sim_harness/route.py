@@ -25,7 +25,6 @@ import heapq
 import math
 
 import numpy as np
-from matplotlib.path import Path
 
 RESOLUTION_M = 0.05    # grid cell [m], coarser when the area would need more than ...
 MAX_CELLS = 40000      # ... this many (a plan then takes at most about 0.15 s, even when it
@@ -109,6 +108,7 @@ def crossed_across(path, polys, geometry):
 
 def clearance(X, Y, discs, polys):
     """Distance [m] from each grid point to the nearest obstacle's edge (negative inside)."""
+    from matplotlib.path import Path  # here: importing matplotlib costs every `pack` command ~0.1 s
     c = np.full(X.shape, np.inf)
     for ox, oy, r in discs:
         c = np.minimum(c, np.hypot(X - ox, Y - oy) - r)
