@@ -38,3 +38,18 @@ def test_unknown_preset_is_one_line_error(capsys):
     assert main(["montecarlo", "--preset", "moon", "--trials", "1"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("pack: montecarlo: --preset: unknown preset 'moon'")
+
+
+def test_the_pack_command_starts_without_what_only_some_commands_need():
+    """`import host.cli` (every pack command, pack estop too, pays for it) loads neither the sim
+    mocap source (pack relay imports it for source = "sim") nor matplotlib (the route planner
+    does); docs/TIMING.md has the times."""
+    import os
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    code = ("import sys, host.cli; print(' '.join(m for m in ('host.standin.sim_source', 'matplotlib', "
+            "'host.natnet') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, PYTHONPATH=str(root)))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", "imported by import host.cli: %s" % r.stdout
