@@ -14,7 +14,8 @@ EXPLAIN = {
         "a longer [sim] duration_s, a smaller start tilt, or --controller trim (it learns each "
         "node's response); check the gains with --param"),
     "collision": (
-        "two agents, or an agent and an obstacle, overlapped (clearance below 0)",
+        "two agents, or an agent and an obstacle, overlapped (clearance below 0); or the load "
+        "and an obstacle overhead (above_m) did",
         "a wider sensor_range_m or a larger obstacle gain (k2) so agents turn away sooner; "
         "route = \"planned\" takes the pack round obstacles too wide for it"),
     "load_would_fall": (

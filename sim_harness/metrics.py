@@ -73,6 +73,11 @@ class Metrics:
         # the desired pose over time ([[trajectory]]): tracking errors (TrajectoryMetrics)
         traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
         self.tracking = None if traj is None else TrajectoryMetrics(traj)
+        # obstacles overhead (sim_harness.overhead): the load's clearance to them
+        self.overhead = None
+        if getattr(sc, "overhead", None):
+            from sim_harness.overhead import OverheadWatch
+            self.overhead = OverheadWatch(sc.overhead)
         self.rods = None if body is None else RodWatch(
             geometry, body, stride=max(1, int(round(sc.rate_hz / STATICS_HZ))), dt=self.dt)
 
@@ -155,6 +160,8 @@ class Metrics:
             self.rods.observe(t, pack)
         if self.tracking is not None:
             self.tracking.observe(t, pack)
+        if self.overhead is not None:
+            self.overhead.observe(pack)
 
     def end_early(self, failure, note):
         """The run stops here with `failure` (a failures() name) and why, in words (`note`)."""
@@ -204,7 +211,8 @@ class Metrics:
             out.append(self.fault[0])
         elif self.first_below_s is None:
             out.append("never_below_%gdeg" % TILT_BOUND_DEG)
-        if self.min_agent_clearance_m < 0.0 or self.min_obstacle_clearance_m < 0.0:
+        if (self.min_agent_clearance_m < 0.0 or self.min_obstacle_clearance_m < 0.0
+                or (self.overhead is not None and self.overhead.min_clearance_m < 0.0)):
             out.append("collision")
         if self.compression_violations or self.max_tilt_deg > FALL_TILT_DEG:
             out.append("load_would_fall")
@@ -253,6 +261,8 @@ class Metrics:
             "failure_notes": [self.fault[1]] if self.fault is not None else [],
             **(self.rods.summary() if self.rods is not None else {}),
             **(self.tracking.summary() if self.tracking is not None else {}),
+            **({} if self.overhead is None else {"min_load_overhead_clearance_m": (
+                None if math.isinf(self.overhead.min_clearance_m) else self.overhead.min_clearance_m)}),
             "physical_failures": self.physical_failures(),
         }
 

@@ -156,7 +156,8 @@ def start_from_agents(sc, rng):
 def start_configuration(sc, rng=None):
     """The start of scenario `sc`. With sc.random_start, tilt direction, yaw and spreads are drawn
     from `rng` (default: random.Random(sc.seed)), redrawing until the start is valid (no
-    footprints overlapping each other or an obstacle); with sc.agents, the load is solved from
+    footprints overlapping each other or an obstacle; with a [[trajectory]] the yaw is drawn
+    but the start keeps start.yaw_deg, where the trajectory begins); with sc.agents, the load is solved from
     the given agent positions. PlacementError names the scenario file (sc.source), if any."""
     g = sc.geometry
     rng = rng if rng is not None else random.Random(sc.seed)
@@ -179,6 +180,8 @@ def start_configuration(sc, rng=None):
         if sc.random_start:
             tilt_dir = rng.uniform(0.0, 2 * math.pi)
             yaw = rng.uniform(0.0, 2 * math.pi)
+            if getattr(sc, "trajectory", None):  # the trajectory starts at start.yaw_deg: the
+                yaw = math.radians(sc.yaw_deg)   # yaw is drawn (the same stream) but not used
             spreads = [s + rng.uniform(-sc.spread_jitter_deg, sc.spread_jitter_deg) for s in base]
         else:
             tilt_dir, yaw, spreads = math.radians(sc.tilt_dir_deg), math.radians(sc.yaw_deg), base

@@ -44,6 +44,9 @@ class Scenario:
     # world
     discs: list = dataclasses.field(default_factory=list)   # [(x, y, r)] [m]
     polygons: list = dataclasses.field(default_factory=list)  # [[(x, y), ...]] [m]
+    # obstacles overhead ([[obstacles]] with above_m; sim_harness.overhead): the robots pass
+    # under them unseeing, the load must clear them: [("disc" | "polygon", shape, above_m)]
+    overhead: list = dataclasses.field(default_factory=list)
     # simulation
     duration_s: float = 30.0
     rate_hz: float = 50.0
@@ -197,7 +200,7 @@ def parse(doc, source="<scenario>"):
                     raise ScenarioError("%s: controller.%s: unknown controller parameter (known: name, %s)"
                                         % (source, k, ", ".join(known)))
         elif key == "obstacles":
-            sc.discs, sc.polygons, sc.obstacle_order = _obstacles(source, value)
+            sc.discs, sc.polygons, sc.obstacle_order, sc.overhead = _obstacles(source, value)
         elif key == "trajectory":
             sc.trajectory = _trajectory(source, value)
         elif key == "bodies":
@@ -247,7 +250,8 @@ def _trajectory_problem(sc):
     """What is wrong with sc's trajectory, naming the waypoint, or None: times not increasing,
     a tilt outside [0, 45] degrees, or a pose the rig cannot take (shared_algo.trajectory.
     pose_problem: node heights outside the rods' reach, or a tilt needing more than the rods
-    give), at a waypoint or on the way between two (sampled 20 times per segment)."""
+    give), at a waypoint or on the way between two (sampled 20 times per segment); or a waypoint
+    the robots cannot follow in time (sim_harness.pace: their speed limit and the rods')."""
     from shared_algo.trajectory import Pose, Trajectory, pose_problem
     rows = sc.waypoints()
     g = sc.geometry
@@ -272,21 +276,32 @@ def _trajectory_problem(sc):
             if problem is not None:
                 return "trajectory[%d] -> trajectory[%d], at %.2f s: cannot be reached: %s" % (
                     n - 1, n, t, problem)
-    return None
+    from sim_harness.pace import pace_problem
+    return pace_problem(traj, R, z0, L, sc.controller_params()["v_max"], traj.yaw_rate_max)
 
 
 def _obstacles(source, value):
     if not isinstance(value, list):
         raise ScenarioError("%s: obstacles: expected [[obstacles]] tables" % source)
-    discs, polys, order = [], [], ([], [])
+    discs, polys, order, overhead = [], [], ([], []), []
     for n, ob in enumerate(value):
         where = "%s: obstacles[%d]" % (source, n)
+        above = None
+        if isinstance(ob, dict) and "above_m" in ob:  # overhead: only the load can hit it
+            ob = dict(ob)
+            above = _check("%s.above_m" % where, float, ob.pop("above_m"))
+            if above <= 0.0:
+                raise ScenarioError("%s.above_m: must be > 0 (the robots pass under it), got %g" % (where, above))
         if not isinstance(ob, dict) or len(ob) != 1 or not ({"disc", "polygon"} & set(ob)):
-            raise ScenarioError("%s: expected exactly one of disc = [x, y, r] or polygon = [[x, y], ...]" % where)
+            raise ScenarioError("%s: expected exactly one of disc = [x, y, r] or polygon = [[x, y], ...] "
+                                "(and optionally above_m)" % where)
         if "disc" in ob:
             d = ob["disc"]
             if not (isinstance(d, list) and len(d) == 3 and all(_number(c) for c in d) and d[2] > 0):
                 raise ScenarioError("%s.disc: expected [x, y, r] with r > 0 in metres, got %r" % (where, d))
+            if above is not None:
+                overhead.append(("disc", tuple(float(c) for c in d), above))
+                continue
             discs.append(tuple(float(c) for c in d))
             order[0].append(n)
         else:
@@ -297,9 +312,12 @@ def _obstacles(source, value):
             problem = _polygon_problem(poly)
             if problem is not None:
                 raise ScenarioError("%s.polygon: %s" % (where, problem))
+            if above is not None:
+                overhead.append(("polygon", poly, above))
+                continue
             polys.append(poly)
             order[1].append(n)
-    return discs, polys, order
+    return discs, polys, order, overhead
 
 
 def _cross(a, b, c):

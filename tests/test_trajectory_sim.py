@@ -21,11 +21,11 @@ def _parse(trajectory, **extra):
 
 
 def test_waypoints_default_to_the_one_before_and_the_first_to_the_start():
-    sc = _parse([{"t_s": 1.0}, {"t_s": 3.0, "height_m": 0.25, "yaw_deg": 30.0}, {"t_s": 5.0, "xy": [1.0, 2.0]}])
+    sc = _parse([{"t_s": 1.0}, {"t_s": 12.0, "height_m": 0.25, "yaw_deg": 30.0}, {"t_s": 60.0, "xy": [1.0, 2.0]}])
     w = sc.waypoints()
     assert w[0] == pytest.approx((1.0, 0.0, 0.0, H, 0.0, 0.0, 0.0))
-    assert w[1] == pytest.approx((3.0, 0.0, 0.0, 0.25, 0.0, 0.0, math.radians(30.0)))
-    assert w[2] == pytest.approx((5.0, 1.0, 2.0, 0.25, 0.0, 0.0, math.radians(30.0)))
+    assert w[1] == pytest.approx((12.0, 0.0, 0.0, 0.25, 0.0, 0.0, math.radians(30.0)))
+    assert w[2] == pytest.approx((60.0, 1.0, 2.0, 0.25, 0.0, 0.0, math.radians(30.0)))
 
 
 @pytest.mark.parametrize("waypoint, words", [
