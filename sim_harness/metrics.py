@@ -72,7 +72,7 @@ class Metrics:
         body = sc.body_params() if hasattr(sc, "body_params") else None
         # the desired pose over time ([[trajectory]]): tracking errors (TrajectoryMetrics)
         traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
-        self.tracking = None if traj is None else TrajectoryMetrics(traj)
+        self.tracking = None if traj is None else TrajectoryMetrics(traj, sc.goal_tol_m)
         # obstacles overhead (sim_harness.overhead): the load's clearance to them
         self.overhead = None
         if getattr(sc, "overhead", None):
@@ -288,6 +288,40 @@ def physics_report(results):
     }
 
 
+def _spread(values):
+    """Median, p95 and max of numbers; None (every time never got there, for a time: later
+    than every time) sorts last and makes a median or p95 that falls on it None."""
+    v = sorted(math.inf if x is None else x for x in values)
+    if not v:
+        return {"median": None, "p95": None, "max": None}
+    n = len(v)
+    mid = v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+    figs = (mid, v[min(n - 1, int(math.ceil(0.95 * n)) - 1)], v[-1])
+    return dict(zip(("median", "p95", "max"), (None if math.isinf(x) else x for x in figs)))
+
+
+def trajectory_report(results):
+    """A study's tracking figures from its per-trial summaries (those with a [[trajectory]]):
+    median, p95 and max over the trials of each RMS error (orientation and yaw [deg], height
+    [mm]), the largest error of any trial, and per waypoint the spread of its time_s [s]
+    (TrajectoryMetrics; a trial that never reached it counts as later than every trial). None
+    when no trial followed a trajectory."""
+    rows = [s for s in results if s.get("trajectory_rms_orientation_error_deg") is not None]
+    if not rows:
+        return None
+    n_wp = len(rows[0]["trajectory_waypoint_time_s"])
+    return {
+        "rms_orientation_error_deg": _spread(s["trajectory_rms_orientation_error_deg"] for s in rows),
+        "rms_yaw_error_deg": _spread(s["trajectory_rms_yaw_error_deg"] for s in rows),
+        "rms_height_error_mm": _spread(1000.0 * s["trajectory_rms_height_error_m"] for s in rows),
+        "max_orientation_error_deg": max(s["trajectory_max_orientation_error_deg"] for s in rows),
+        "max_yaw_error_deg": max(s["trajectory_max_yaw_error_deg"] for s in rows),
+        "max_height_error_mm": 1000.0 * max(s["trajectory_max_height_error_m"] for s in rows),
+        "waypoint_time_s": [_spread(s["trajectory_waypoint_time_s"][k] for s in rows) for k in range(n_wp)],
+        "waypoints_never_reached": sum(1 for s in rows for v in s["trajectory_waypoint_time_s"] if v is None),
+    }
+
+
 WAYPOINT_TILT_DEG = 2.0   # a waypoint's pose is reached within this orientation and yaw error ...
 WAYPOINT_HEIGHT_M = 0.01  # ... and this centre height error
 
@@ -296,18 +330,29 @@ class TrajectoryMetrics:
     """How well the load followed its desired pose (shared_algo.trajectory), tick by tick:
     the orientation error (angle between the desired and the actual load normal), the yaw error
     (mean over the nodes of the angle from each node's floor direction from the load centre to
-    where the desired rotation puts it) and the centre height error, RMS and max over the run;
-    and per waypoint the time from its t_s until the load is first within WAYPOINT_TILT_DEG (both
-    angles) and WAYPOINT_HEIGHT_M of the waypoint's pose (None: not before the next waypoint's
-    time, or the end)."""
+    where the desired rotation puts it) and the centre height error, RMS and max over the
+    trajectory (from its first waypoint's time on: before it the pack levels its start); and per
+    waypoint
+    - reached_s: the time from its t_s until the load is first within WAYPOINT_TILT_DEG (both
+      angles) and WAYPOINT_HEIGHT_M of the waypoint's pose (None: not before the next waypoint's
+      time, or the end): the lag behind the schedule;
+    - time_s: the time from the waypoint before's t_s (0 for the first: from the start) until the
+      load is first that close to this waypoint's pose and its centre within floor_tol [m] (the
+      scenario's goal.tol_m, where the controllers' goal term stops) of the waypoint's floor
+      position (None: never): the time to the waypoint,
+      which the oracle's is the yardstick of (a waypoint whose pose is the one before's, a hold,
+      takes 0 s)."""
 
-    def __init__(self, traj):
+    def __init__(self, traj, floor_tol=0.05):
         from shared_algo.trajectory import Pose
         self.traj = traj
+        self.floor_tol = floor_tol
         self.pose = Pose()
         self.wp_t = [r[0] for r in traj.rows]
         self.wp_pose = [traj.pose_at(t, Pose()) for t in self.wp_t]
         self.reached = [None] * len(self.wp_t)
+        self.time = [None] * len(self.wp_t)
+        self.wp_from = [0.0] + self.wp_t[:-1]  # time_s counts from here [s]
         self.n = 0
         self.sq = [0.0, 0.0, 0.0]   # sums of squares: orientation [deg^2], yaw [deg^2], height [m^2]
         self.max = [0.0, 0.0, 0.0]
@@ -331,6 +376,16 @@ class TrajectoryMetrics:
         return tilt, math.degrees(math.atan2(sy, sx)), sum(pack.nz) / 3.0 - pose.z
 
     def observe(self, t, pack):
+        for k in range(len(self.wp_t)):
+            if self.time[k] is None and t >= self.wp_from[k]:
+                w = self.wp_pose[k]
+                if math.hypot(sum(pack.nx) / 3.0 - w.x, sum(pack.ny) / 3.0 - w.y) >= self.floor_tol:
+                    continue
+                a, y, h = self.errors(w, pack)
+                if a < WAYPOINT_TILT_DEG and abs(y) < WAYPOINT_TILT_DEG and abs(h) < WAYPOINT_HEIGHT_M:
+                    self.time[k] = t - self.wp_from[k]
+        if t < self.wp_t[0]:
+            return  # the trajectory has not begun
         p = self.traj.pose_at(t, self.pose)
         errs = self.errors(p, pack)
         self.n += 1
@@ -358,4 +413,5 @@ class TrajectoryMetrics:
             "trajectory_rms_height_error_m": rms[2],
             "trajectory_max_height_error_m": self.max[2],
             "trajectory_waypoint_reached_s": list(self.reached),
+            "trajectory_waypoint_time_s": list(self.time),
         }

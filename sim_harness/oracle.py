@@ -28,7 +28,10 @@ configurations. Both are level after d_max / v_max; "each" gets below 2 degrees 
 `nominal`), so it is the yardstick. Commands are recomputed every tick
 from the true state towards the fixed targets (the last step lands exactly), and the plan is
 redone when an agent is found more than REPLAN_M from where its last command would have taken it
-(a push). The oracle's commands go through the same packet loss as everyone's (a lost packet:
+(a push). Given a desired pose trajectory ([[trajectory]], issue 16; set_trajectory), it drives
+every agent each tick straight at full speed to where the pose at that tick needs it
+(pose_targets): the yardstick of the time to each waypoint. It has no obstacle terms there
+either: it follows the trajectory, which must keep the robots clear. The oracle's commands go through the same packet loss as everyone's (a lost packet:
 the robot holds its last velocity); it does not see measurement noise (it has the true state).
 """
 
@@ -209,6 +212,32 @@ def plan(geometry, z_d, ax, ay, start_pose, restarts=4, mode="each"):
     return q, list(zip(tx, ty)), worst_move(geometry, r, ax, ay, q)
 
 
+def pose_targets(geometry, pose, pack):
+    """Each agent's target [(x, y)] x6 for a desired load pose (shared_algo.trajectory.Pose): its
+    node at the pose's rotation (trajectory.node_offset), at height z_j, has the horizontal rod
+    reach r_j = sqrt(L^2 - (z_j - joint_z)^2), and the agent goes to the point of the circle of
+    radius r_j round the node's floor projection at the angle off the node's radial line (from
+    the load centre) that it has now: a turn of the load carries the agents round with it. The
+    six targets are one assembly of the rig in that pose."""
+    from shared_algo.trajectory import node_offset
+    R = geometry["circumradius_m"]
+    L = geometry["rod_m"]
+    z0 = geometry["joint_z_m"]
+    cx = (pack.nx[0] + pack.nx[1] + pack.nx[2]) / 3.0
+    cy = (pack.ny[0] + pack.ny[1] + pack.ny[2]) / 3.0
+    out = []
+    for i in range(6):
+        j = i >> 1
+        dx, dy, dz = node_offset(pose, j, R)
+        rise = pose.z + dz - z0
+        r = math.sqrt(max(0.0, L * L - rise * rise))
+        off = (math.atan2(pack.ay[i] - pack.ny[j], pack.ax[i] - pack.nx[j])
+               - math.atan2(pack.ny[j] - cy, pack.nx[j] - cx))  # own angle off the radial line now
+        a = math.atan2(dy, dx) + off
+        out.append((pose.x + dx + r * math.cos(a), pose.y + dy + r * math.sin(a)))
+    return out
+
+
 class Oracle:
     """The host-only full-information reference. step_full(pack, t) -> [vx0, vy0, ..., vy5]
     world-frame velocities [m/s] for all six agents, from the true state."""
@@ -226,7 +255,17 @@ class Oracle:
         self.mode = mode
         self.dt = dt
         self.out = [0.0] * 12
+        self.traj = None  # a desired pose trajectory (set_trajectory), or None: level in place
         self.reset()
+
+    def set_trajectory(self, traj):
+        """Follow a desired pose trajectory (shared_algo.trajectory.Trajectory) instead of
+        levelling where the load stands: every tick each agent is driven straight, at v_max
+        (landing when nearer), to where the desired pose at that tick needs it (pose_targets)."""
+        self.traj = traj
+        if traj is not None:
+            from shared_algo.trajectory import Pose
+            self._pose = Pose()
 
     def reset(self):
         self.targets = None
@@ -245,9 +284,11 @@ class Oracle:
 
     def step_full(self, pack, t=0.0):
         ax, ay = pack.ax, pack.ay
-        if self.targets is None:
+        if self.traj is not None:
+            self.targets = pose_targets(self.geometry, self.traj.pose_at(t, self._pose), pack)
+        elif self.targets is None:
             self._plan(pack)
-        elif self._expect is not None:
+        elif self._expect is not None and self.traj is None:
             ex = self._expect
             for i in range(6):
                 if abs(ax[i] - ex[2 * i]) > REPLAN_M or abs(ay[i] - ex[2 * i + 1]) > REPLAN_M:

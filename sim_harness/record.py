@@ -52,11 +52,15 @@ def summary_text(run):
                          if s["physical_failures"] else ""))
     if s.get("trajectory_rms_orientation_error_deg") is not None:  # [[trajectory]] (issue 16)
         lines.append("  trajectory: orientation error RMS %.2f, max %.2f deg; yaw error RMS %.2f, max %.2f "
-                     "deg; centre height error RMS %.1f, max %.1f mm; waypoints reached after %s" % (
+                     "deg; centre height error RMS %.1f, max %.1f mm; waypoints reached after %s; time to "
+                     "each (from the one before's time) %s" % (
                          s["trajectory_rms_orientation_error_deg"], s["trajectory_max_orientation_error_deg"],
                          s["trajectory_rms_yaw_error_deg"], s["trajectory_max_yaw_error_deg"],
                          1000 * s["trajectory_rms_height_error_m"], 1000 * s["trajectory_max_height_error_m"],
-                         ", ".join(sec(v) for v in s["trajectory_waypoint_reached_s"])))
+                         ", ".join(sec(v) for v in s["trajectory_waypoint_reached_s"]),
+                         ", ".join(sec(v) for v in s["trajectory_waypoint_time_s"])))
+    if s.get("min_load_overhead_clearance_m") is not None:
+        lines.append("  load's closest approach to an obstacle overhead: %.3f m" % s["min_load_overhead_clearance_m"])
     route = run.route
     if route is not None:
         lines.append("  route: planned, %.2f m round %d obstacle(s) too wide to pass under the load%s"

@@ -198,8 +198,7 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
             for k in controllers:
                 k.set_trajectory(traj)
     else:
-        if traj is not None:
-            raise ValueError("%r does not follow a [[trajectory]] yet" % name)
+        oracle.set_trajectory(traj)
         controllers = [oracle] * N_AGENTS
         full = None
     meas = [Measurement() for _ in range(N_AGENTS)]

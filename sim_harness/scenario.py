@@ -408,10 +408,6 @@ def _validate(sc, source):
         if sc.route != "straight":
             raise ScenarioError("%s: goal.route: %r with a [[trajectory]] is not supported yet "
                                 "(the waypoints are the route)" % (source, sc.route))
-        from sim_harness.oracle import HOST_CONTROLLERS
-        if sc.controller in HOST_CONTROLLERS:
-            raise ScenarioError("%s: controller.name: %r does not follow a [[trajectory]] yet"
-                                % (source, sc.controller))
         problem = _trajectory_problem(sc)
         if problem is not None:
             raise ScenarioError("%s: %s" % (source, problem))

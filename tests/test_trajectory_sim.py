@@ -50,11 +50,10 @@ def test_an_edge_node_beyond_reach_is_named():
         _parse([{"t_s": 1.0, "height_m": 0.29, "tilt_deg": 8.0, "tilt_dir_deg": 90.0}])
 
 
-def test_a_trajectory_excludes_a_goal_and_the_oracle():
+def test_a_trajectory_excludes_a_goal_but_not_the_oracle():
     with pytest.raises(ScenarioError, match="goal.xy"):
         _parse([{"t_s": 1.0}], goal={"xy": [1.0, 0.0]})
-    with pytest.raises(ScenarioError, match="oracle"):
-        _parse([{"t_s": 1.0}], controller={"name": "oracle"})
+    assert _parse([{"t_s": 1.0}], controller={"name": "oracle"}).controller == "oracle"
 
 
 def test_tip_holds_8_degrees_about_the_edge_and_returns_level():
