@@ -32,6 +32,7 @@ def _list(text, kind, what):
 
 def do_compare(args):
     from shared_algo.params import PRESETS
+    from sim_harness.oracle import HOST_CONTROLLERS as HOST_ONLY
     from sim_harness.studies import compare
     from sim_harness.placement import PLACEMENTS
     try:
@@ -56,7 +57,23 @@ def do_compare(args):
         raise PackError("--noise-mm: each value must be in [0, 100]")
     if any(not 0.0 <= x < 1.0 for x in loss):
         raise PackError("--loss: each value must be in [0, 1)")
-    if args.push_cm < 0.0 or (args.push_cm > 0.0 and not 0.0 < args.push_at_s < args.horizon_s):
+    base = None
+    if args.scenario is not None:
+        from sim_harness.scenario import ScenarioError, load
+        try:
+            base = load(args.scenario)
+        except ScenarioError as e:
+            raise PackError("--scenario: %s" % e) from None
+        if args.tilt_deg is not None:
+            raise PackError("--tilt-deg: not with --scenario (the start tilt is the scenario's start.tilt_deg)")
+        if args.preset != "paper-sim" and args.preset != base.preset:
+            raise PackError("--preset: not with --scenario (its preset is %s)" % base.preset)
+        for c in controllers:
+            if c in HOST_ONLY and base.goal is not None:
+                raise PackError("--controllers: %r cannot run --scenario %s: it has a [goal] (the oracle "
+                                "follows a [[trajectory]] or levels in place)" % (c, base.name))
+    horizon = args.horizon_s if args.horizon_s is not None else (base.duration_s if base is not None else 15.0)
+    if args.push_cm < 0.0 or (args.push_cm > 0.0 and not 0.0 < args.push_at_s < horizon):
         raise PackError("--push-cm must be >= 0 and --push-at-s inside the horizon")
     path = out_file(args.json)  # before the run: a bad path costs no time
     if args.trials_json:
@@ -66,11 +83,13 @@ def do_compare(args):
         with study_run(args, path) as (engine, journal):
             rep = compare.run_compare(controllers, args.trials, noise_mm=noise, loss=loss,
                                       placements=placements, seed=args.seed, workers=args.workers or None,
-                                      preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
+                                      preset=base.preset if base is not None else args.preset,
+                                      tilt_deg=10.0 if args.tilt_deg is None else args.tilt_deg,
+                                      horizon_s=horizon,
                                       push_cm=args.push_cm, push_at_s=args.push_at_s,
                                       progress=not args.quiet, keep_trials=bool(args.trials_json),
                                       params=dict(args.param), engine=engine, journal=journal,
-                                      world=args.world)
+                                      world=args.world, scenario=base)
     except ValueError as e:
         raise PackError(str(e)) from None
     detail = rep.pop("trials_detail", None)
@@ -80,9 +99,9 @@ def do_compare(args):
             pathlib.Path(args.trials_json).write_text(json.dumps(detail, default=float) + "\n")
     except OSError as e:
         raise write_error(e, path) from None
-    print("%d trials per cell, seed %d, %s, %.0f deg tilt, %.0f s horizon, %s world; %.1f s wall on %d workers"
-          % (rep["trials"], rep["seed"], rep["preset"], rep["tilt_deg"], rep["horizon_s"], rep["world"],
-             rep["wall_s"], rep["workers"]))
+    print("%d trials per cell, seed %d, %s%s, %.0f deg tilt, %.0f s horizon, %s world; %.1f s wall on %d workers"
+          % (rep["trials"], rep["seed"], rep["preset"], "" if base is None else ", scenario " + base.name,
+             rep["tilt_deg"], rep["horizon_s"], rep["world"], rep["wall_s"], rep["workers"]))
     print(compare.table(rep, wide=args.wide))
     if plot is not None:
         from sim_harness.figures import plots
@@ -107,9 +126,14 @@ def add_compare(p):
     p.add_argument("--seed", type=SEED, default=1, help="seed of the trials (default 1)")
     p.add_argument("--workers", type=WORKERS, default=0, help="processes (default: one per core)")
     p.add_argument("--preset", default="paper-sim", help="parameter preset (default paper-sim)")
-    p.add_argument("--tilt-deg", type=TILT_DEG, default=10.0, help="start tilt [deg], in [0, 45] (default 10)")
-    p.add_argument("--horizon-s", type=DURATION_S, default=15.0,
-                   help="time per trial [s], in [0.001, 3600] (default 15)")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="the trials of this scenario (built-in name or TOML file) instead of the balance "
+                   "study: its obstacles, [[trajectory]] (then tracking errors and each waypoint's time "
+                   "over the oracle's in the table and JSON), start tilt and duration, from random starts "
+                   "(tilt direction and spreads per --placement)")
+    p.add_argument("--tilt-deg", type=TILT_DEG, default=None, help="start tilt [deg], in [0, 45] (default 10)")
+    p.add_argument("--horizon-s", type=DURATION_S, default=None,
+                   help="time per trial [s], in [0.001, 3600] (default 15; with --scenario its duration)")
     p.add_argument("--push-cm", type=float, default=0.0,
                    help="disturbance: push two agents this far mid-run (0: none; the lab test: 5)")
     p.add_argument("--push-at-s", type=float, default=5.0, help="when the push comes [s]")

@@ -84,16 +84,83 @@ def failure_times(run):
     return out
 
 
+class _Nodes:
+    """The load of one trace row (x0, y0, z0, ..., z2), as metrics.TrajectoryMetrics.errors
+    reads a pack: nx, ny, nz and normal()."""
+
+    def __init__(self, n):
+        self.nx = (n[0], n[3], n[6])
+        self.ny = (n[1], n[4], n[7])
+        self.nz = (n[2], n[5], n[8])
+
+    def normal(self):
+        ux, uy, uz = self.nx[1] - self.nx[0], self.ny[1] - self.ny[0], self.nz[1] - self.nz[0]
+        vx, vy, vz = self.nx[2] - self.nx[0], self.ny[2] - self.ny[0], self.nz[2] - self.nz[0]
+        n = (uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx)
+        d = math.sqrt(sum(c * c for c in n)) * (1.0 if n[2] >= 0.0 else -1.0)
+        return n[0] / d, n[1] / d, n[2] / d
+
+
+def tracking_series(run):
+    """(t, orientation error [deg], yaw error [deg], height error [mm]) per tick of a recorded run
+    with a [[trajectory]] (metrics.TrajectoryMetrics.errors against the pose at each tick)."""
+    from sim_harness.metrics import TrajectoryMetrics
+    traj = run.scenario.trajectory_plan()
+    out = ([], [], [], [])
+    for t, n in zip(run.trace.t, run.trace.nodes):
+        a, y, h = TrajectoryMetrics.errors(traj.pose_at(t), _Nodes(n))
+        for k, v in enumerate((t, a, y, 1000.0 * h)):
+            out[k].append(v)
+    return out
+
+
+def _tracking_panel(ax, run):
+    """Tracking errors against time, each waypoint's time marked, its time to it in the legend."""
+    t, a, y, h = tracking_series(run)
+    ax.plot(t, a, color="black", lw=1, label="orientation error (normals) [deg]")
+    ax.plot(t, y, color="tab:purple", lw=1, label="yaw error [deg]")
+    hz = ax.twinx()
+    hz.plot(t, h, color="tab:orange", lw=1)
+    hz.set_ylabel("centre height error [mm]", color="tab:orange")
+    ax.plot([], [], color="tab:orange", lw=1, label="centre height error [mm] (right axis)")
+    times = run.metrics.tracking.time
+    for k, tw in enumerate(run.metrics.tracking.wp_t):
+        took = times[k]
+        ax.axvline(tw, color="grey", ls=":", lw=1,
+                   label="waypoints (dotted); time to each: %s s" % ", ".join(
+                       "-" if v is None else "%.2f" % v for v in times) if k == 0 else None)
+        if took is not None:
+            ax.plot([run.metrics.tracking.wp_from[k] + took], [0.0], marker="v", color="tab:green", ls="none",
+                    label="a waypoint's pose reached (within 2 deg, 1 cm high, goal.tol_m on the floor)"
+                    if k == 0 else None)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("angle error [deg]")
+    ax.set_title("tracking the desired pose")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+
+
 def run_figure(run, path):
     """Top view (with the planned route, if any) and tilt-versus-time of a recorded run, written
     to `path` (PNG). Every mark is in a legend; the tilt panel marks the first time below the
-    bound, the time it stays below from, the time the goal is reached, and each failure's time."""
+    bound, the time it stays below from, the time the goal is reached, and each failure's time.
+    With a [[trajectory]] a third panel has the tracking errors against time (tracking_series),
+    and the top view the desired centre path and any obstacles overhead (hatched)."""
     sc, tr, m = run.scenario, run.trace, run.metrics
-    fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 6.2), gridspec_kw={"width_ratios": [1.3, 1]})
+    tracking = m.tracking is not None and tr.t
+    if tracking:
+        fig, (top, tilt, trk) = plt.subplots(1, 3, figsize=(17, 6.2), gridspec_kw={"width_ratios": [1.3, 1, 1]})
+        _tracking_panel(trk, run)
+    else:
+        fig, (top, tilt) = plt.subplots(1, 2, figsize=(12, 6.2), gridspec_kw={"width_ratios": [1.3, 1]})
     for x, y, r in sc.discs:
         top.add_patch(Circle((x, y), r, color=OBSTACLE_COLOUR, alpha=0.6))
     for poly in sc.polygons:
         top.add_patch(Polygon(poly, closed=True, color=OBSTACLE_COLOUR, alpha=0.6))
+    for kind, shape, _ in getattr(sc, "overhead", ()):
+        patch = Circle(shape[:2], shape[2]) if kind == "disc" else Polygon(shape, closed=True)
+        patch.set(fill=False, hatch="//", edgecolor=OBSTACLE_COLOUR)
+        top.add_patch(patch)
     radius = sc.geometry["agent_radius_m"]
     handles = []
     for i in range(6):
@@ -109,6 +176,16 @@ def run_figure(run, path):
                           label="agent at end (solid circle)"))
     if sc.discs or sc.polygons:
         handles.append(Patch(color=OBSTACLE_COLOUR, alpha=0.6, label="floor obstacle"))
+    if getattr(sc, "overhead", None):
+        handles.append(Patch(fill=False, hatch="//", edgecolor=OBSTACLE_COLOUR,
+                             label="obstacle overhead (the load must clear it)"))
+    if tracking:
+        traj = sc.trajectory_plan()
+        ts = [traj.rows[0][0] + (traj.end_s() - traj.rows[0][0]) * k / 200.0 for k in range(201)]
+        poses = [traj.pose_at(t) for t in ts]
+        h, = top.plot([p.x for p in poses], [p.y for p in poses], color="tab:green", lw=3, alpha=0.35,
+                      label="desired centre path ([[trajectory]])")
+        handles.append(h)
     _load_triangle(top, tr.nodes[0], color="grey", ls=":", lw=1.5)
     handles.append(Line2D([], [], color="grey", ls=":", lw=1.5, label="load at start (triangle of its nodes)"))
     _load_triangle(top, tr.nodes[-1], color="black", lw=2)

@@ -25,7 +25,7 @@ import time
 from shared_algo.params import side_of
 from sim_harness.studies import montecarlo, parallel
 from sim_harness import runner
-from sim_harness.metrics import TILT_BOUND_DEG, physics_report
+from sim_harness.metrics import TILT_BOUND_DEG, physics_report, trajectory_report
 from sim_harness.placement import PLACEMENTS
 
 PUSH_CLEARANCE_M = 0.02  # a push leaves at least this between footprints [m]
@@ -156,6 +156,7 @@ def cell_figures(results):
         "travel_m": montecarlo.stats(s["travel_m"] for s in results),
         "flips": statistics.mean(s["toggle_flips"] for s in results),
         "physics": physics_report(results),  # rod forces, tipping and sliding (statics)
+        "trajectory": trajectory_report(results),  # tracking errors, time to each waypoint (or None)
     }
     if results and "push_applied" in results[0]:
         out["recovery_s"] = _time_stats(s.get("recovery_s") for s in results)
@@ -192,16 +193,21 @@ def ratio_ci95(mine, ref, seed):
 
 
 def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("nominal",), seed=1,
-                workers=None, preset="paper-sim", tilt_deg=10.0, horizon_s=15.0, push_cm=0.0,
+                workers=None, preset="paper-sim", tilt_deg=10.0, horizon_s=None, push_cm=0.0,
                 push_at_s=5.0, progress=True, keep_trials=False, params=None, engine=None, journal=None,
-                world="kinematic"):
+                world="kinematic", scenario=None):
     """Run the grid noise x loss x placement x controllers, `trials` seeded trials per cell.
     params: controller parameters over the defaults ({"trim_tau": 0.08}), for every controller
     that takes them. Returns the report dict (JSON-ready); with keep_trials,
     report["trials_detail"] holds every trial's summary per cell and controller. engine: a cluster
     engine instead of the built-in pool; journal: a parallel.Journal (every trial appended to it
     as it finishes, those already there not run again). world: runner.run's ("kinematic" or
-    "mujoco"): the same seeds, starts, noise, loss and pushes in either."""
+    "mujoco"): the same seeds, starts, noise, loss and pushes in either. scenario: a Scenario
+    (sim_harness.scenario.load) whose trials these are instead of the balance study's: its
+    obstacles, [[trajectory]] and start tilt, random starts (tilt direction and spreads drawn per
+    trial from `placements`), its duration unless horizon_s is given (tilt_deg is then unused);
+    with a trajectory each cell also has the tracking figures (metrics.trajectory_report) and
+    each waypoint's median time over the oracle's."""
     if world not in runner.WORLDS:
         raise ValueError("world: %r (known: %s)" % (world, ", ".join(runner.WORLDS)))
     known = runner.controller_names()
@@ -213,15 +219,20 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
             raise ValueError("unknown placement %r (known: %s)" % (p, ", ".join(PLACEMENTS)))
     if trials < 1:
         raise ValueError("trials must be at least 1")
+    if horizon_s is None:  # the balance study's 15 s, or the scenario's own duration
+        horizon_s = 15.0 if scenario is None else scenario.duration_s
     if push_cm > 0.0 and not 0.0 < push_at_s < horizon_s:
         raise ValueError("the push (at %g s) must come within the horizon (%g s)" % (push_at_s, horizon_s))
     cells = []
     for nz in noise_mm:
         for ls in loss:
             for pl in placements:
-                sc = montecarlo.study_scenario(preset=preset, tilt_deg=tilt_deg, horizon_s=horizon_s,
-                                               noise_height_m=nz / 1000.0, loss=ls, seed=seed,
-                                               placement=pl)
+                if scenario is None:
+                    sc = montecarlo.study_scenario(preset=preset, tilt_deg=tilt_deg, horizon_s=horizon_s,
+                                                   noise_height_m=nz / 1000.0, loss=ls, seed=seed,
+                                                   placement=pl)
+                else:
+                    sc = scenario_cell(scenario, pl, nz / 1000.0, ls, seed, horizon_s)
                 sc.gains.update(params or {})
                 cells.append((nz, ls, pl, sc))
     extra = () if world == "kinematic" else (world,)  # kinematic: the jobs and tag as before
@@ -256,6 +267,10 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
                 [t["crossed_2deg_s"] for t in results[(ci, "oracle")]], seed)
             f["ratio_stays_to_oracle"] = None if ref is None else _ratio(
                 f["stays_below_s"]["median"], ref["stays_below_s"]["median"])
+            if f["trajectory"] is not None:  # each waypoint's median time over the oracle's
+                f["ratio_waypoint_time_to_oracle"] = None if ref is None else [
+                    _ratio(a["median"], b["median"])
+                    for a, b in zip(f["trajectory"]["waypoint_time_s"], ref["trajectory"]["waypoint_time_s"])]
             row = {"noise_mm": nz, "loss": ls, "placement": pl, "controller": name}
             row.update(f)
             rows.append(row)
@@ -263,12 +278,13 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
                 detail.append({"noise_mm": nz, "loss": ls, "placement": pl, "controller": name,
                                "trials": results[(ci, name)]})
     rep = {
+        "scenario": None if scenario is None else scenario.name,
         "controllers": list(controllers),
         "trials": trials,
         "seed": seed,
         "preset": preset,
-        "tilt_deg": tilt_deg,
-        "horizon_s": horizon_s,
+        "tilt_deg": cells[0][3].tilt_deg,
+        "horizon_s": cells[0][3].duration_s,
         "rate_hz": cells[0][3].rate_hz,
         "world": world,
         "noise_mm": list(noise_mm),
@@ -286,6 +302,40 @@ def run_compare(controllers, trials, noise_mm=(2.0,), loss=(0.1,), placements=("
     if keep_trials:
         rep["trials_detail"] = detail
     return rep
+
+
+def scenario_cell(base, placement, noise_height_m, loss, seed, horizon_s=None):
+    """The scenario of one cell of a study of `base` (a Scenario): random starts with the
+    placement's spreads, this noise and loss, its own duration unless horizon_s is given."""
+    import dataclasses
+    spread, jitter = PLACEMENTS[placement]
+    sc = dataclasses.replace(base, random_start=True, spread_deg=(spread,) * 6, spread_jitter_deg=jitter,
+                             noise_height_m=noise_height_m, loss=loss, seed=seed,
+                             duration_s=base.duration_s if horizon_s is None else horizon_s,
+                             gains=dict(base.gains))
+    sc.placement = placement
+    return sc
+
+
+def worst_waypoint_ratio(row):
+    """The largest of a cell's waypoint time ratios to the oracle (ratio_waypoint_time_to_oracle),
+    math.inf when the controller's median trial never reached a waypoint the oracle's did in a
+    positive time, None when there is no ratio (no oracle, no trajectory, only holds)."""
+    ratios = row.get("ratio_waypoint_time_to_oracle")
+    if not ratios:
+        return None
+    out = None
+    for k, r in enumerate(ratios):
+        if r is None and row["trajectory"]["waypoint_time_s"][k]["median"] is None:
+            return math.inf
+        if r is not None and (out is None or r > out):
+            out = r
+    return out
+
+
+def _worst(row):
+    w = worst_waypoint_ratio(row)
+    return "never" if w == math.inf else _f(w)
 
 
 def _f(v, fmt="%.2f"):
@@ -322,6 +372,13 @@ def table_columns(rep, wide=False):
                  ("trials with", "Fig.10", lambda r: "%d" % r["compression_violation_trials"]),
                  ("median at the end", "node err mm", lambda r: _f(r["node_error_end_mm"]["median"], "%.1f")),
                  ("median at the end", "travel m", lambda r: _f(r["travel_m"]["median"], "%.3f"))]
+    if any(r.get("trajectory") for r in rep["cells"]):
+        tg = "tracking: RMS over the trajectory, p95 of the trials"
+        tr = lambda r, k: (r.get("trajectory") or {}).get(k, {}).get("p95")  # noqa: E731
+        cols += [(tg, "tilt deg", lambda r: _f(tr(r, "rms_orientation_error_deg"))),
+                 (tg, "yaw deg", lambda r: _f(tr(r, "rms_yaw_error_deg"))),
+                 (tg, "height mm", lambda r: _f(tr(r, "rms_height_error_mm"), "%.1f")),
+                 (tg, "waypoint time / oracle's, worst", _worst)]
     if rep.get("push_cm", 0.0) > 0.0:
         pg = "after the %g cm push at %g s" % (rep["push_cm"], rep["push_at_s"])
         cols += [(pg, "recovery med", lambda r: _f(r.get("recovery_s", {}).get("median"))),

@@ -10,7 +10,7 @@ import time
 
 from sim_harness.studies import parallel
 from sim_harness import runner
-from sim_harness.metrics import physics_report
+from sim_harness.metrics import physics_report, trajectory_report
 from sim_harness.placement import PLACEMENTS
 from sim_harness.scenario import Scenario
 
@@ -124,6 +124,7 @@ def report(sc, results, seed, workers, wall):
         "compression_violations": sum(s["compression_violations"] for s in results),
         "final_tilt_deg": stats(s["final_tilt_deg"] for s in results),
         "physics": physics_report(results),  # rod forces, tipping and sliding (statics)
+        "trajectory": trajectory_report(results),  # tracking errors, time to each waypoint (or None)
         "wall_s": wall,
         "steps": steps,
         "steps_per_s": steps / wall if wall > 0 else None,
