@@ -32,7 +32,9 @@ EXPLAIN = {
         "the load jumped from one assembly of the rig to another between two ticks (a node "
         "angle moved too far at once), which a real rig cannot do",
         "a higher [sim] rate_hz; the pack passed close to a singular posture (Fig. 3): a "
-        "placement further from it"),
+        "placement further from it; with a [[trajectory]], slower waypoints: one faster than the "
+        "robots can follow (sim_harness.pace, which a scenario file's trajectory must pass) leaves "
+        "the balancing term no speed, a node sinks to full rod reach and the load jumps there"),
     "load_could_not_follow": (
         "the agents moved in a way the rig cannot follow (no assembled posture fits), so they "
         "were held back at the deepest step split; near a singular posture, or rods at full reach",
