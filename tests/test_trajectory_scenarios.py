@@ -111,3 +111,14 @@ def test_the_door_is_passed_turned_and_not_otherwise():
     s = _summary(dataclasses.replace(sc, trajectory=straight), "trim")
     assert "collision" in s["failures"] and s["min_load_overhead_clearance_m"] < 0.0
     assert s["min_obstacle_clearance_m"] is None  # no robot ever had an obstacle to hit
+
+
+def test_a_random_start_keeps_the_trajectorys_yaw_and_draws_the_rest_as_before():
+    import random
+    from sim_harness.placement import start_configuration
+    base = dataclasses.replace(scenario.load("pick-and-place"), random_start=True)
+    free = dataclasses.replace(base, trajectory=[])
+    a = start_configuration(base, random.Random(42))
+    b = start_configuration(free, random.Random(42))
+    assert a.yaw == 0.0 and b.yaw != 0.0  # the trajectory starts at start.yaw_deg = 0
+    assert (a.tilt_dir, a.spreads, a.headings) == (b.tilt_dir, b.spreads, b.headings)

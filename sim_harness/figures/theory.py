@@ -260,3 +260,72 @@ def bound_figure(numbers, path, dpi=100):
     ax.grid(alpha=0.3)
     fig.tight_layout()
     save_png(fig, path, dpi)
+
+
+# --- Section IV.B for a tilted target (issue 16) ------------------------------------------------
+# Each node j of a tilted desired pose has its own desired height z_j, so its own rise
+# h_j = z_j - joint_z and horizontal reach v_j = sqrt(l^2 - h_j^2), and the paper's chain gives
+# each its own height error for one agent position error dv_b: dh_j = (v_j / h_j) dv_b. The
+# orientation error of the plane through the three displaced nodes is, to first order, the slope
+# of the linear function taking the value dh_j at node j's floor projection p_j. For the
+# triangle's projection (centroid 0, sum_j p_j p_j^T = (3 R^2 / 2) I when level), that slope is
+# |(2 / (3 R^2)) sum_j dh_j p_j| = (2 / (3 R)) |sum_j s_j dh_j u_j|, u_j the unit direction of
+# node j from the centre and s_j = +-1 the sign of each error; the worst is the largest over the
+# signs. Level (every dh_j = dh) the worst is two up and one down: (2 / (3 R)) 2 dh = 4 dh / (3 R),
+# the paper's 4 dh / (3 |b|) with b = R. The projection of a tilted triangle is shortened by
+# cos(tilt) along the tilt; tilted_bound uses the exact projected positions.
+
+def tilted_bound(g, pose, dv_b, exact=False):
+    """The Sec. IV.B bound for the desired pose `pose` (shared_algo.trajectory.Pose) of preset
+    geometry g: (worst orientation error [deg], signs (s_0, s_1, s_2) of the worst (+1: that
+    node up), dh_j [m] x3, the linear ones). exact: each node's step up or down is the exact
+    change of sqrt(l^2 - v^2) for v -> v -+ dv_b (an outward step drops a node further than an
+    inward one lifts it), not the linear (v_j / h_j) dv_b."""
+    from itertools import product
+    from shared_algo.trajectory import node_offset
+    L, z0, R = g["rod_m"], g["joint_z_m"], g["circumradius_m"]
+    offs = [node_offset(pose, j, R) for j in range(3)]
+    dh, up, down = [], [], []
+    for j in range(3):
+        rise = pose.z + offs[j][2] - z0
+        v = math.sqrt(L * L - rise * rise)
+        dh.append(v / rise * dv_b)
+        up.append(math.sqrt(L * L - (v - dv_b) ** 2) - rise)
+        down.append(rise - math.sqrt(L * L - (v + dv_b) ** 2))
+    P = np.array([[o[0], o[1]] for o in offs])
+    P -= P.mean(axis=0)
+    A = np.hstack([P, np.ones((3, 1))])  # dh_j = gx px_j + gy py_j + c, solved exactly
+    best = (-1.0, None)
+    for signs in product((1, -1), repeat=3):
+        step = [(up[j] if s > 0 else -down[j]) if exact else s * dh[j] for j, s in enumerate(signs)]
+        gx, gy, _ = np.linalg.solve(A, np.array(step))
+        slope = math.hypot(gx, gy)
+        if slope > best[0] + 1e-15:
+            best = (slope, signs)
+    return math.degrees(math.atan(best[0])), best[1], dh
+
+
+def tilted_agents_moved_error(g, pose, dv_b, spread_deg, signs):
+    """The simulator: the pack assembled in `pose` with every agent spread_deg off its node's
+    radial line; the agents of node j step dv_b towards their node's floor projection (lift)
+    where signs[j] > 0, away (lower) where < 0, all at once (Pack.move_agents). Returns (angle
+    between the load's normal and the desired normal [deg], node dz [m] x3)."""
+    from shared_algo.trajectory import normal
+    from sim_harness.placement import load_nodes, place_agents
+    nodes = load_nodes(g, (pose.x, pose.y), pose.z, pose.yaw, pose.tilt, pose.tilt_dir)
+    ax, ay = place_agents(g, nodes, [spread_deg] * N_AGENTS)
+    p = Pack(g)
+    p.set_from_nodes(ax, ay, nodes)
+    z0 = p.nz[:]
+    bx, by = p.ax[:], p.ay[:]
+    for i in range(N_AGENTS):
+        j = node_of(i)
+        ux, uy = nodes[j][0] - ax[i], nodes[j][1] - ay[i]
+        d = math.hypot(ux, uy)
+        bx[i] += signs[j] * dv_b * ux / d
+        by[i] += signs[j] * dv_b * uy / d
+    if p.move_agents(bx, by) < 1.0:
+        raise RuntimeError("the load could not follow the agents")
+    n, d = p.normal(), normal(pose)
+    c = max(-1.0, min(1.0, sum(a * b for a, b in zip(n, d))))
+    return math.degrees(math.acos(c)), [p.nz[k] - z0[k] for k in range(3)]
