@@ -156,8 +156,12 @@ def do_montecarlo(args):
     if args.trials_json:
         wrote.append(out_file(args.trials_json))
     hist = wrote[1]
-    sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=args.tilt_deg, horizon_s=args.horizon_s,
-                                   controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
+    if args.scenario is None:
+        sc = montecarlo.study_scenario(preset=args.preset, tilt_deg=10.0 if args.tilt_deg is None else args.tilt_deg,
+                                       horizon_s=15.0 if args.horizon_s is None else args.horizon_s,
+                                       controller=args.controller, rate_hz=args.rate_hz, seed=args.seed)
+    else:
+        sc = _study_of_scenario(args)
     sc.gains.update(args.param)
     try:
         with study_run(args, args.json) as (engine, journal):
@@ -167,7 +171,7 @@ def do_montecarlo(args):
     except PlacementError as e:
         raise PackError(str(e)) from None
     try:
-        plots.first_below_histogram({args.controller: results}, hist, tick_s=1.0 / args.rate_hz)
+        plots.first_below_histogram({args.controller: results}, hist, tick_s=1.0 / sc.rate_hz)
     except OSError as e:
         raise write_error(e, hist) from None
     rep["histogram"] = str(hist)
@@ -187,10 +191,41 @@ def do_montecarlo(args):
     print("failures: %s; worst residual %.1e m; node jumps %d; wall %.1f s on %d workers (%.0f steps/s)"
           % (rep["failures"] or "none", rep["max_residual_m"], rep["node_jumps"], rep["wall_s"],
              rep["workers"], rep["steps_per_s"]))
+    tr = rep.get("trajectory")
+    if tr is not None:
+        spreads = [" / ".join("%.2f" % tr[k][q] for q in ("median", "p95", "max"))
+                   for k in ("rms_orientation_error_deg", "rms_yaw_error_deg", "rms_height_error_mm")]
+        times = ", ".join("never" if w["median"] is None else "%.2f s" % w["median"] for w in tr["waypoint_time_s"])
+        print("tracking, RMS over the trajectory (median / p95 / max of the trials): orientation %s deg, yaw %s deg, "
+              "height %s mm; median time to each waypoint: %s" % (spreads[0], spreads[1], spreads[2], times))
     for line in explain_all(rep["failures"] or ()):
         print("  why: " + line)
     print("wrote %s" % ", ".join(map(str, wrote)))
     return 0
+
+
+def _study_of_scenario(args):
+    """pack montecarlo --scenario: the scenario's trials from random starts (nominal placement),
+    its own noise, loss, start tilt, duration and preset; the flags that would set those refused."""
+    from sim_harness.scenario import ScenarioError, load
+    from sim_harness.studies.compare import scenario_cell
+    for flag, v in (("--tilt-deg", args.tilt_deg), ("--horizon-s", args.horizon_s)):
+        if v is not None:
+            raise PackError("%s: not with --scenario (the scenario's start.tilt_deg and sim.duration_s)" % flag)
+    try:
+        base = load(args.scenario)
+    except ScenarioError as e:
+        raise PackError("--scenario: %s" % e) from None
+    if args.preset != "paper-sim" and args.preset != base.preset:
+        raise PackError("--preset: not with --scenario (its preset is %s)" % base.preset)
+    if args.rate_hz != 50.0 and args.rate_hz != base.rate_hz:
+        raise PackError("--rate-hz: not with --scenario (its sim.rate_hz is %g)" % base.rate_hz)
+    from sim_harness.oracle import HOST_CONTROLLERS
+    if args.controller in HOST_CONTROLLERS and base.goal is not None:
+        raise PackError("--controller: %r cannot run --scenario %s: it has a [goal]" % (args.controller, base.name))
+    sc = scenario_cell(base, "nominal", base.noise_height_m, base.loss, args.seed)
+    sc.controller = args.controller
+    return sc
 
 
 def add_montecarlo(p):
@@ -198,8 +233,13 @@ def add_montecarlo(p):
     p.add_argument("--seed", type=SEED, default=1, help="seed of the study (trial k: montecarlo.trial_seed)")
     p.add_argument("--workers", type=WORKERS, default=0, help="processes (default 0: one per core)")
     p.add_argument("--preset", default="paper-sim", help="parameter preset")
-    p.add_argument("--tilt-deg", type=TILT_DEG, default=10.0, help="start tilt [deg], in [0, 45]")
-    p.add_argument("--horizon-s", type=DURATION_S, default=15.0, help="time per trial [s], in [0.001, 3600]")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="the trials of this scenario instead of the balance study: random starts (nominal "
+                   "placement), its noise, loss, start tilt and duration; with a [[trajectory]] the report's "
+                   "'trajectory' block and a tracking line")
+    p.add_argument("--tilt-deg", type=TILT_DEG, default=None, help="start tilt [deg], in [0, 45] (default 10)")
+    p.add_argument("--horizon-s", type=DURATION_S, default=None,
+                   help="time per trial [s], in [0.001, 3600] (default 15)")
     p.add_argument("--rate-hz", type=RATE_HZ, default=50.0, help="control rate [Hz], in [1, 1000]")
     p.add_argument("--controller", type=controller, default="toggle", help="controller name")
     add_param_flag(p)

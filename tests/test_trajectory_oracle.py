@@ -86,3 +86,19 @@ def test_pack_compare_scenario_refuses_a_tilt_of_its_own(tmp_path):
                         "--json", str(tmp_path / "c.json")], capture_output=True, text=True)
     assert p.returncode != 0 and "--scenario: no-such: no such scenario file" in p.stderr
     assert not (tmp_path / "c.json").exists()
+
+
+def test_pack_montecarlo_scenario_reports_the_tracking(tmp_path):
+    import json
+    out = tmp_path / "mc.json"
+    p = subprocess.run([sys.executable, "-m", "host.cli", "montecarlo", "--scenario", "tip", "--controller", "trim",
+                        "--trials", "2", "--workers", "1", "--quiet", "--json", str(out)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    assert rep["tilt_deg"] == 0.0 and rep["horizon_s"] == 16.0 and rep["trials"] == 2
+    t = rep["trajectory"]
+    assert 0.0 < t["rms_orientation_error_deg"]["max"] < 1.0 and len(t["waypoint_time_s"]) == 4
+    assert "tracking, RMS over the trajectory" in p.stdout
+    p = subprocess.run([sys.executable, "-m", "host.cli", "montecarlo", "--scenario", "tip", "--horizon-s", "3",
+                        "--json", str(tmp_path / "x.json")], capture_output=True, text=True)
+    assert p.returncode != 0 and "--horizon-s: not with --scenario" in p.stderr
