@@ -29,8 +29,8 @@ except ImportError:
     def const(x):
         return x
 
-FW = (0, 3, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with
-# telemetry; 0.3: wire v2, a boot nonce, packets bound to it)
+FW = (0, 4, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with
+# telemetry; 0.3: wire v2, a boot nonce, packets bound to it; 0.4: wire v3, the config digest)
 IDLE, ARMED, RUNNING, STOPPED, ESTOP, FAULT = range(6)  # wire.STATE_NAMES
 OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
@@ -70,6 +70,7 @@ class Robot:
         self.peer_nonce = bytearray(8)  # ... and that sender's nonce: its telemetry carries it
         self.last_ack = 0
         self.loop_us = 0
+        self.digest = cfg.get("digest") or 0  # of the deployed config (main.py: fwconfig.digest)
         self.told = 0  # set_goal explained once
         self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
         self.old_wire = 0  # packets of another wire version (said once)
@@ -298,7 +299,7 @@ class Robot:
             dest, self.state, self.mode, self.wheels,
             self.ctrl.delta if self.ctrl is not None and self.state == RUNNING else 0, rx.rx_ok, rx.rx_bad,
             rx.missed if rx.missed > 0 else 0, self.last_ack, FW, self.free_heap(),
-            self.loop_us, rx.newest(dest), to=to), addr)
+            self.loop_us, rx.newest(dest), self.digest, to=to), addr)
 
     def take(self, pkt):
         """handle() one datagram; out of heap outside the decoder (which counts its own), the

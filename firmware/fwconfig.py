@@ -7,7 +7,9 @@
 # value in cfg is None; the good ones are kept, so a robot with a bad config can still answer
 # pings if its id, port and key are good. Keys starting with "_" are comments.
 
+import hashlib
 import json
+import struct
 
 from shared_algo.controller import CONTROLLERS
 from shared_algo.omni import BASE_RADIUS, MAX_WHEEL_SPEED, WHEEL_RADIUS
@@ -212,6 +214,52 @@ def check(raw, where, hal):
         key = _read_key(kf, errors, where)
     cfg["key"] = key
     return cfg, errors
+
+
+# What the config digest leaves out: the secrets and the key file (not the config's to tell),
+# and the WiFi name (PACK_WIFI_SSID may override the pack file's). Everything else `pack deploy`
+# wrote is in it: id (so the node), mode, controller, preset, params, wheels, pins, port, clock ...
+NOT_DIGESTED = ("key", "key_file", "wifi_password", "wifi_ssid")
+
+
+def _enc(x, out):
+    # one value, canonically: the same bytes on MicroPython and CPython (floats as f32, the
+    # robot's own precision on the ESP32; no float text, whose digits the two print differently)
+    t = type(x)
+    if x is None:
+        out.append(b"n")
+    elif t is bool:
+        out.append(b"T" if x else b"F")
+    elif t is int:
+        out.append(b"i" + struct.pack("<q", x))
+    elif t is float:
+        out.append(b"f" + struct.pack("<f", x))
+    elif t is str:
+        out.append(b"s" + struct.pack("<H", len(x)) + x.encode())
+    elif t is list or t is tuple:
+        out.append(b"[" + struct.pack("<H", len(x)))
+        for v in x:
+            _enc(v, out)
+    elif t is dict:
+        out.append(b"{" + struct.pack("<H", len(x)))
+        for k in sorted(x):
+            _enc(k, out)
+            _enc(x[k], out)
+    else:
+        raise ValueError("config digest: cannot encode %r" % (x,))
+
+
+def digest(cfg):
+    """The checked config's digest (a u32, telemetry's `digest`): the first 4 bytes, little-
+    endian, of SHA-256 over every field but NOT_DIGESTED, in name order. The host computes it
+    from the pack file the same way (host/fleet/packfile.py digest), so a robot deployed from
+    another file, or not deployed since the file changed, shows."""
+    out = []
+    for k in sorted(FIELDS):
+        if k not in NOT_DIGESTED:
+            _enc(k, out)
+            _enc(cfg.get(k), out)
+    return struct.unpack("<I", hashlib.sha256(b"".join(out)).digest()[:4])[0]
 
 
 def load(path, hal):

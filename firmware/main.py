@@ -39,6 +39,7 @@ def main(argv=None):
     try:
         import fwconfig
         cfg, errors = fwconfig.load(hal.config_path(), hal)
+        cfg["digest"] = fwconfig.digest(cfg)  # of the deployed config: telemetry's digest
         del sys.modules["fwconfig"]  # needed once: give its code's heap back to the loop
         del fwconfig
         gc.collect()

@@ -418,6 +418,12 @@ def do_relay(args):
     except OSError as e:
         sock.close()
         raise PackError("cannot resolve a robot address: %s" % e) from None
+    silent = []
+    if cfg.digests:  # each robot's deployed config against the pack file, before anything moves
+        bad, silent = r.check_robots()
+        if bad:
+            sock.close()
+            raise PackError("; ".join(bad))
     if rec is not None:
         rec.attach(r)
     try:
@@ -437,6 +443,10 @@ def do_relay(args):
     print("relay: %s (%s): %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d, key id %s"
           % (cfg.path, getattr(cfg, "kind", "relay config"), cfg.mode, cfg.controller, len(r.links),
              cfg.source, port, key_id(key)))
+    if silent:
+        print("relay: robot%s %s did not answer yet: %s deployed config is checked when %s telemetry comes"
+              % ("" if len(silent) == 1 else "s", " ".join(map(str, silent)),
+                 *(("its", "its") if len(silent) == 1 else ("their", "their"))))
     import signal
     asked = []  # the signal that asked the relay to end
 

@@ -106,9 +106,9 @@ class Sender:
         return self._seal(COMMAND, dest, put_command(self._buf, cmd_id, op, arg), seq, to)
 
     def telemetry(self, dest, state, mode, wheels, toggle, rx, rejected, missed, last_ack, fw,
-                  free_heap, loop_us, seen, seq=None, to=None):
+                  free_heap, loop_us, seen, digest=0, seq=None, to=None):
         n = put_telemetry(self._buf, state, mode, wheels, toggle, rx, rejected, missed,
-                          last_ack, fw, free_heap, loop_us, seen)
+                          last_ack, fw, free_heap, loop_us, seen, digest)
         return self._seal(TELEMETRY, dest, n, seq, to)
 
     def ack(self, dest, cmd_id, result, seq=None, to=None):

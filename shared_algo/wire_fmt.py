@@ -15,7 +15,7 @@ except ImportError:
     def const(x):
         return x
 
-VERSION = const(2)
+VERSION = const(3)
 KEY_LEN = const(32)
 NONCE_LEN = const(8)
 BROADCAST = const(255)
@@ -54,7 +54,7 @@ STATE_NAMES = ("idle", "armed", "running", "stopped", "estop", "fault")  # telem
 MODE_NAMES = ("onboard", "offboard")  # telemetry mode
 RESULT_NAMES = ("ok", "refused", "invalid", "error")  # ack result
 TELEMETRY_FIELDS = ("state", "mode", "wheels", "toggle", "rx", "rejected", "missed",
-                    "last_ack", "fw", "free_heap", "loop_us", "seen")
+                    "last_ack", "fw", "free_heap", "loop_us", "seen", "digest")
 REASONS = ("short", "long", "magic", "version", "type", "length", "tag", "replayed", "stale",
            "out_of_order", "not_for_me", "value", "sender", "nonce", "memory")
 
@@ -65,10 +65,11 @@ REASONS = ("short", "long", "magic", "version", "type", "length", "tag", "replay
 #   command      cmd_id u16, op u8, then the op's argument
 #   telemetry    state mode u8, wheels 3 f32 [rad/s], toggle i8, rx rejected missed u32,
 #                last_ack u16, fw 3 u8, free_heap u32 [bytes], loop_us u32 [us], seen u64 (the
-#                newest number the robot took in the stream of the telemetry's destination)
+#                newest number the robot took in the stream of the telemetry's destination),
+#                digest u32 (of the robot's deployed config: firmware/fwconfig.py digest())
 #   ack          cmd_id u16, result u8
-_FMT = (None, "<d8fB", "<4f", "<HB", "<BB3fbIIIH3BIIQ", "<HB")
-_LEN = (0, 41, 16, 3, 48, 3)
+_FMT = (None, "<d8fB", "<4f", "<HB", "<BB3fbIIIH3BIIQI", "<HB")
+_LEN = (0, 41, 16, 3, 52, 3)
 _OBS = tuple("<%df" % (2 * k) for k in range(MAX_OBS + 1))
 _pack = struct.pack_into
 _unpack = struct.unpack_from
@@ -119,10 +120,10 @@ def put_command(b, cmd_id, op, arg):
 
 
 def put_telemetry(b, state, mode, wheels, toggle, rx, rejected, missed, last_ack, fw, free_heap,
-                  loop_us, seen):
+                  loop_us, seen, digest):
     _pack(_FMT[4], b, HEADER, state, mode, wheels[0], wheels[1], wheels[2], toggle, rx,
-          rejected, missed, last_ack, fw[0], fw[1], fw[2], free_heap, loop_us, seen)
-    return 48
+          rejected, missed, last_ack, fw[0], fw[1], fw[2], free_heap, loop_us, seen, digest)
+    return 52
 
 
 def put_ack(b, cmd_id, result):

@@ -289,4 +289,4 @@ def test_an_old_version_packet_is_refused_with_its_reason(pack_home):
         st, _w, tel = state(fw)
         assert st == "idle" and tel["rejected"] == 3, tel
         out = fw.wait_console("refusing wire v1", 2.0)
-        assert out.count("refusing wire v1 packets: this firmware speaks v2") == 1, out  # once
+        assert out.count("refusing wire v1 packets: this firmware speaks v%d" % wire.VERSION) == 1, out  # once

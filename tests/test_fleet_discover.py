@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from host.fleet import commands, discover, home, mdns
+from host.fleet import commands, discover, firmware, home, mdns, packfile
 from shared_algo import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -107,7 +107,8 @@ def lan(tmp_path_factory):
     key = home.create_key(home.ensure_home() / "key.hex")
     port = soak.free_port()
     (home.home() / "pack.toml").write_text(  # no addresses: found by name
-        "[pack]\nport = %d\n" % port + "".join("[[robot]]\nid = %d\n" % i for i in range(6)))
+        "[pack]\nport = %d\n" % port + "".join("[[robot]]\nid = %d\n" % i + (  # 4: deployed otherwise
+            "bind = \"%s\"\n" % ADDR[i] if i != 4 else "") for i in range(6)))
     fws, resp = [], None
     try:
         fws = [soak.FirmwareProcess({"id": i, "port": port, "bind": ADDR[i]}, key=key)
@@ -138,9 +139,19 @@ def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
         row = rows[1 + i].split()
         assert row[:3] == [str(i), "pack-%d.local" % i, "%s:%d" % (ADDR[i], port)]
         # id name address "<ping> ms" state fw heap "<telemetry after the ping> ms" seen-by
-        assert row[4] == "ms" and row[5] == "idle" and row[6] == "0.3.0" and int(row[7]) > 10000
-        assert row[-2] == "ms" and row[-1] == "mDNS"
+        assert row[4] == "ms" and row[5] == "idle" and row[6] == "%d.%d.%d" % firmware.version() and int(row[7]) > 10000
+        assert row[-4] == "ms" and row[-3] == "mDNS"
         assert float(row[8]) < 500.0, row  # answered with the ack, not at the next period
+        # its config digest, against the pack file's: robot 4 runs bind = ADDR[4], which the
+        # pack file does not give it
+        want = packfile.digest(packfile.load(home.home() / "pack.toml"), i)
+        assert (int(row[-2], 16) == want) == (i != 4), (row, "%08x" % want)
+        assert row[-1] == ("DIFFERS" if i == 4 else "ok"), row
+    said = [ln for ln in rows if ln.startswith("config: ")]
+    assert len(said) == 1 and said[0].startswith("config: robot 4 reports config digest %s, firmware %d.%d.%d "
+                                                 "(its deployed config); the pack file " % (
+                                                     rows[5].split()[-2], *firmware.version())), said
+    assert "`pack deploy --robot-id 4`" in said[0]
     assert rows[6].startswith("5   pack-5.local   -") and "no answer to mDNS" in rows[6]
     assert "relay lab-relay at 127.0.0.1:5810 (mocap=sim wire=%d)" % wire.VERSION in r.stdout
     assert "5 of 6 robots answered" in rows[-1]

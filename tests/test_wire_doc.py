@@ -152,7 +152,7 @@ def assemble(kind, sender, dest, to, frm, seq, payload):
     L = len(payload)
     rows = fields(layout("Packet"), L=L)
     buf = bytearray(48 + L)
-    vals = {"magic": b"RP", "version": 2, "type": kind, "sender": sender, "dest": dest, "to": to,
+    vals = {"magic": b"RP", "version": 3, "type": kind, "sender": sender, "dest": dest, "to": to,
             "from": frm, "seq": seq, "L": L}
     for o, size, typ, f in rows:
         n = header_name(f)
@@ -177,7 +177,7 @@ def payload_from_table(rows, vals, **var):
 
 def check_header(pkt, kind, sender, dest, to, frm, seq, L):
     h = {header_name(f): (o, s, t) for o, s, t, f in fields(layout("Packet"), L=L)}
-    want = {"magic": b"RP", "version": 2, "type": kind, "sender": sender, "dest": dest, "to": to,
+    want = {"magic": b"RP", "version": 3, "type": kind, "sender": sender, "dest": dest, "to": to,
             "from": frm, "seq": seq, "L": L}
     assert len(pkt) == 48 + L
     for n, v in want.items():
@@ -328,10 +328,10 @@ def test_command_field_by_field(op, arg, args):
 TELEMETRY = {"state": 2, "mode": 1, "wheel[0]": f32(1.5), "wheel[1]": f32(-2.25), "wheel[2]": f32(3.0),
              "toggle": -1, "packets received": 100001, "packets rejected": 7, "packets missed": 3,
              "last": 4660, "fw_major": 0, "fw_minor": 3, "fw_patch": 9, "free": 54321,
-             "loop": 1234, "seen": (1 << 40) + 12345}
+             "loop": 1234, "seen": (1 << 40) + 12345, "digest": 0xC0FFEE42}
 TELEMETRY_NAMES = {"state": "state", "mode": "mode", "toggle": "toggle", "packets received": "rx",
                    "packets rejected": "rejected", "packets missed": "missed", "last": "last_ack",
-                   "free": "free_heap", "loop": "loop_us", "seen": "seen"}
+                   "free": "free_heap", "loop": "loop_us", "seen": "seen", "digest": "digest"}
 
 
 def telemetry_key(field):
@@ -344,10 +344,10 @@ def telemetry_key(field):
 
 def test_telemetry_field_by_field():
     kind, length = lengths()["TELEMETRY"]
-    assert length == "48"
+    assert length == "52"
     rows = layout("4 TELEMETRY")
     flds = fields(rows)
-    contiguous(flds, 32, 80)
+    contiguous(flds, 32, 84)
     keys = [telemetry_key(f) for _o, _s, _t, f in flds]
     assert sorted(keys) == sorted(TELEMETRY), keys  # every field, once
     tx, rx = robot_to_host()
@@ -355,9 +355,9 @@ def test_telemetry_field_by_field():
     pkt = bytes(tx.telemetry(wire.HOST, v["state"], v["mode"], (v["wheel[0]"], v["wheel[1]"], v["wheel[2]"]),
                              v["toggle"], v["packets received"], v["packets rejected"], v["packets missed"],
                              v["last"], (v["fw_major"], v["fw_minor"], v["fw_patch"]), v["free"], v["loop"],
-                             v["seen"], seq=12, to=HOST_NONCE))
-    check_header(pkt, kind, 3, wire.HOST, HOST_NONCE, ROBOT_NONCE, 12, 48)
-    buf = bytearray(80)
+                             v["seen"], v["digest"], seq=12, to=HOST_NONCE))
+    check_header(pkt, kind, 3, wire.HOST, HOST_NONCE, ROBOT_NONCE, 12, 52)
+    buf = bytearray(84)
     for (o, size, typ, f), key in zip(flds, keys):
         assert read(pkt, o, size, typ) == v[key], (f, o, read(pkt, o, size, typ), v[key])
         write(buf, o, size, typ, v[key])

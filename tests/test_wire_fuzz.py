@@ -26,7 +26,7 @@ FUZZ = settings(max_examples=1000, deadline=None, derandomize=True)
 NAN, INF = float("nan"), float("inf")
 
 
-def forge(mtype, dest, seq, payload, key=KEY, sender=wire.HOST, version=2, to=tw.R_NONCE,
+def forge(mtype, dest, seq, payload, key=KEY, sender=wire.HOST, version=wire.VERSION, to=tw.R_NONCE,
           frm=tw.H_NONCE):
     """A packet built by hand, not by Sender, signed with any key."""
     msg = struct.pack("<BBBBBB8s8sQH", 0x52, 0x50, version, mtype, sender, dest, to, frm, seq,
@@ -78,7 +78,9 @@ def make_corpus():
         ("version 1, the old format (a v1 velocity)", "version",
          forge_v1(wire.VELOCITY, R, 101, pay)),
         ("version 1 measurement", "version", forge_v1(wire.MEASUREMENT, R, 101, bytes(41))),
-        ("version byte 3", "version", forge(wire.VELOCITY, R, 101, pay, version=3)),
+        ("version 2, the format before the config digest (a v2 velocity)", "version",
+         forge(wire.VELOCITY, R, 101, pay, version=2)),
+        ("version byte 4", "version", forge(wire.VELOCITY, R, 101, pay, version=4)),
         ("version byte 0", "version", forge(wire.VELOCITY, R, 101, pay, version=0)),
         ("message type 0", "type", forge(0, R, 101, b"")),
         ("message type 6", "type", forge(6, R, 101, b"abc")),
@@ -107,7 +109,7 @@ def make_corpus():
         ("set_goal short", "length", cmd(b"\x01\x00\x07" + bytes(7))),
         ("set_controller without its id", "length", cmd(b"\x01\x00\x09")),
         ("set_gains count 2, one pair", "length", cmd(b"\x01\x00\x08\x02" + bytes(5))),
-        ("telemetry of 47 bytes", "length", forge(wire.TELEMETRY, R, 101, bytes(47))),
+        ("telemetry of 51 bytes", "length", forge(wire.TELEMETRY, R, 101, bytes(51))),
         ("ack of 2 bytes", "length", forge(wire.ACK, R, 101, b"\x01\x00")),
         ("n_obs 9", "value", forge(wire.MEASUREMENT, R, 101, head + bytes(72))),
         ("velocity nan", "value", forge(wire.VELOCITY, R, 101, struct.pack("<4f", NAN, 0, 0, 0))),
@@ -122,8 +124,8 @@ def make_corpus():
         ("no gains", "value", cmd(b"\x01\x00\x08\x00")),
         ("gain id 6", "value", cmd(b"\x01\x00\x08\x01\x06" + bytes(4))),
         ("gain k1 twice", "value", cmd(b"\x01\x00\x08\x02" + bytes(10))),
-        ("state 6", "value", forge(wire.TELEMETRY, R, 101, b"\x06" + bytes(47))),
-        ("mode 2", "value", forge(wire.TELEMETRY, R, 101, b"\x00\x02" + bytes(46))),
+        ("state 6", "value", forge(wire.TELEMETRY, R, 101, b"\x06" + bytes(51))),
+        ("mode 2", "value", forge(wire.TELEMETRY, R, 101, b"\x00\x02" + bytes(50))),
         ("ack result 4", "value", forge(wire.ACK, R, 101, b"\x01\x00\x04")),
         ("first, opens the stream", None, vel(98)),
         ("one skipped", None, good),
@@ -217,7 +219,7 @@ def test_docs_byte_tables_are_the_code_layouts():
                     (wire.TO_AT, 8, "bytes8"), (wire.FROM_AT, 8, "bytes8"), (wire.SEQ_AT, 8, "u64"),
                     (wire.LEN_AT, 2, "u16")] and wire.LEN_AT + 2 == wire.HEADER
     for name, fmt in (("1 MEASUREMENT", "<d8fB"), ("2 VELOCITY", "<4f"), ("3 COMMAND", "<HB"),
-                      ("4 TELEMETRY", "<BB3fbIIIH3BIIQ"), ("5 ACK", "<HB")):
+                      ("4 TELEMETRY", "<BB3fbIIIH3BIIQI"), ("5 ACK", "<HB")):
         rows = next(v for k, v in t.items() if k.startswith(name))
         want = layout(fmt, wire.HEADER)
         assert [(o, n, ty) for o, n, ty, _f in rows] == want, name
@@ -413,7 +415,7 @@ def test_header_and_sizes():
     tx = wire.Sender(KEY, wire.HOST, nonce=tw.H_NONCE)
     tx.bind(R, tw.R_NONCE)
     p = bytes(tx.velocity(R, 1.0, 2.0, 3.0, 4.0, seq=0x0102030405060708))
-    assert p[:32] == (b"RP\x02\x02\xf0\x03" + tw.R_NONCE + tw.H_NONCE +
+    assert p[:32] == (b"RP\x03\x02\xf0\x03" + tw.R_NONCE + tw.H_NONCE +
                       b"\x08\x07\x06\x05\x04\x03\x02\x01\x10\x00") and len(p) == 64
     assert (wire.TO_AT, wire.FROM_AT, wire.SEQ_AT, wire.LEN_AT, wire.HEADER) == (6, 14, 22, 30, 32)
     assert p[48:] == wire.hmac_sha256(KEY, p[:48])[:16]
@@ -424,7 +426,7 @@ def test_header_and_sizes():
     assert len(tx.command(R, 1, wire.SET_GOAL, (0.0, 0.0))) == 59
     assert len(tx.command(R, 1, wire.SET_CONTROLLER, 1)) == 52
     assert len(tx.command(R, 1, wire.SET_GAINS, dict.fromkeys(wire.GAIN_NAMES, 1.0))) == 82
-    assert len(tx.telemetry(0, *tw.TELE)) == 96 and len(tx.ack(0, 1, 0)) == 51
+    assert len(tx.telemetry(0, *tw.TELE)) == 100 and len(tx.ack(0, 1, 0)) == 51
     assert len(tx.raw(1, R, bytes(208))) == wire.MAX_PACKET
 
 

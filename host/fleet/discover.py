@@ -1,6 +1,7 @@
 """`pack discover`: the robots on the network by their mDNS names (pack-<id>.local), each pinged
 over the wire format: id, address, state, firmware, free heap, how soon after the ping its
-telemetry came (at once since firmware 0.2); and the relays
+telemetry came (at once since firmware 0.2), its config digest against the pack file's (ok, or
+DIFFERS with a line saying what to do); and the relays
 advertised as _pack-relay._udp. What it finds is kept in known.json for the pack commands.
 
     pack discover [--pack pack.toml] [--timeout-s 2] [--mdns-interface 127.0.0.1]
@@ -31,8 +32,12 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
             for rid, a in acks.items():  # (ms from the ping to its telemetry, the telemetry)
                 t = ln.tel.get(rid)
                 rows[rid] = (a, None if t is None else ((t[0] - t0) * 1000.0, t[1]))
-    out("%-3s %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
-        "id", "name", "address", "ping", "state", "fw", "free heap", "tel", "seen by"))
+    from host.fleet import firmware  # noqa: PLC0415
+    fw = firmware.version()
+    want = {rid: (packfile.digest(pack, rid), fw) for rid in pack.ids()}
+    differs = []  # (id, the line refusing it): deployed config not the pack file's
+    out("%-3s %-14s %-21s %-8s %-9s %-7s %-10s %-8s %-8s %s" % (
+        "id", "name", "address", "ping", "state", "fw", "free heap", "tel", "seen by", "config"))
     answered = {}
     quiet = []  # answered the ping, sent us no telemetry
     for rid in pack.ids():
@@ -55,9 +60,13 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
                 rid, name, addr, "%.1f ms" % a.ms, "?", "?", "?", "none", how))
             continue
         after_ms, x = t
-        out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %s" % (
+        why = packfile.config_mismatch(rid, (x["digest"], x["fw"]), want[rid], pack.path)
+        if why:
+            differs.append(why)
+        out("%-3d %-14s %-21s %-8s %-9s %-7s %-10s %-8s %-8s %08x %s" % (
             rid, name, addr, "%.1f ms" % a.ms, wire.STATE_NAMES[x["state"]],
-            "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.1f ms" % after_ms, how))
+            "%d.%d.%d" % tuple(x["fw"]), x["free_heap"], "%.1f ms" % after_ms, how, x["digest"],
+            "DIFFERS" if why else "ok"))
     if quiet:  # firmware 0.2 answers a ping with telemetry; before, it went to a driving relay
         out("robot(s) %s answered but sent no telemetry here: firmware before 0.2 sends it to "
             "the relay while one drives them (`pack deploy` brings 0.2), or it was lost"
@@ -67,6 +76,8 @@ def discover(pack_path=None, timeout_s=2.0, interfaces=None, bind=("", 0), out=p
             "%s=%s" % kv for kv in sorted(props.items()))))
     if not relays:
         out("no relay advertised (%s)" % mdns.RELAY_TYPE)
+    for why in differs:  # the relay refuses these robots: said here before a lab day starts
+        out("config: " + why)
     if answered:
         known.save_found(answered)
     out("%d of %d robots answered%s" % (len(answered), len(pack.ids()),

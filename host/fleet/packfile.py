@@ -25,6 +25,8 @@
     pack = load(path)                   raises FleetError, one line per bad field
     pack.robots -> [{"id": 0, "address": (host, port) | None, "fields": {...}}]
     pack.config(robot, ssid, password)  the robot's config.json dict
+    digest(pack, robot)                 the config digest that robot reports once deployed
+    config_mismatch(...)                the one line refusing a robot whose digest differs
 """
 import tomllib
 
@@ -212,3 +214,33 @@ def check_config(cfg, where, key_path, params_where=None):
         except ValueError as e:
             errors.append("%s: %s: %s" % (params_where or where + ": params", got["controller"], e))
     return errors
+
+
+class _AnyBoard:
+    """A board that adds no rules of its own: the digest is of the values the config gives."""
+    platform = "any"
+
+
+def digest(pack, rid):
+    """The config digest robot rid reports in its telemetry once `pack provision` and `pack
+    deploy` have put this pack file's config on it (firmware/fwconfig.py digest(): the config
+    as the robot checks it; secrets, the key and the WiFi name left out)."""
+    fw = firmware.fwconfig()
+    cfg, _errors = fw.check(dict(fw_fields(pack, rid), key_file=""), pack.path, _AnyBoard())
+    return fw.digest(cfg)
+
+
+def fw_fields(pack, rid):
+    """Robot rid's config.json fields from the pack file, but the WiFi secrets."""
+    return {k: v for k, v in pack.config(rid, "", "").items() if not k.startswith("_")}
+
+
+def config_mismatch(rid, got, want, path):
+    """The line refusing robot rid: got, want = (digest, firmware version) reported by the robot
+    and computed from the pack file at path. None when they agree."""
+    if tuple(got[1]) == tuple(want[1]) and got[0] == want[0]:
+        return None
+    return ("robot %d reports config digest %08x, firmware %s (its deployed config); the pack file %s "
+            "says %08x, firmware %s: run `pack provision --pack %s`, then `pack deploy --robot-id %d` "
+            "to that robot" % (rid, got[0], "%d.%d.%d" % tuple(got[1]), path, want[0],
+                               "%d.%d.%d" % tuple(want[1]), path, rid))

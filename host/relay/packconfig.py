@@ -54,6 +54,9 @@ class PackConfig:
     corner_bodies: list | None = None  # or: three bodies at the load's corners, nodes 0, 1, 2
     obstacle_bodies: list = dataclasses.field(default_factory=list)  # [(name, radius_m)]
     gains: dict = dataclasses.field(default_factory=dict)
+    # robot id -> (config digest, firmware version) its telemetry must report: from the pack
+    # file (host.fleet.packfile.digest); empty for an old relay config (nothing to compare with)
+    digests: dict = dataclasses.field(default_factory=dict)
 
     def controller_params(self):
         return algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
@@ -434,6 +437,8 @@ def from_pack_file(path):
         raise PackConfigError(msg) from None
     cfg.kind = "pack file"
     cfg.pack = pack
+    fw = firmware.version()
+    cfg.digests = {r["id"]: (packfile.digest(pack, r["id"]), fw) for r in pack.robots}
     cfg.robots_table = "robot"
     cfg.robot_index = {r["id"]: k for k, r in enumerate(pack.robots)}
     return cfg

@@ -84,6 +84,7 @@ class RobotLink:
         self.first_sent_at = None  # when the relay first sent it a packet [s]
         self.sent_at_telemetry = 0  # packets sent when its newest telemetry came
         self.loss_mark = None  # (sent_at_telemetry, the robot's rx count) at the last status
+        self.config_bad = None  # why its deployed config is refused (packconfig digests), once told
         self.pinged_at = None  # when it was last pinged for its boot nonce [s]
         self.pings = 0  # pings sent to it (not in sent: they carry no setpoint)
 
@@ -388,8 +389,36 @@ class Relay:
                     link.telemetry_at = self.now()
                     link.telemetry_count += 1
                     self.tx.bind(sender, self.rx.from_nonce, x["seen"])  # its boot nonce
+                    if self.cfg.digests:
+                        self._check_config(link, x)
             if self.recorder is not None:
                 self.recorder.telemetry(sender, x)
+
+    def _check_config(self, link, x):
+        """A robot whose deployed config (its telemetry's digest and firmware version) is not
+        the pack file's stops the pack, the reason naming both (docs/WIRE.md, Config digest)."""
+        from host.fleet.packfile import config_mismatch  # noqa: PLC0415
+        want = self.cfg.digests.get(link.id)
+        why = want and config_mismatch(link.id, (x["digest"], x["fw"]), want, self.cfg.path)
+        if why and link.config_bad is None:
+            link.config_bad = why
+            self.stop_pack(why)
+
+    def check_robots(self, timeout_s=1.0):
+        """Before the first frame: ping every robot and wait up to timeout_s for each one's
+        telemetry, so a deployed config that is not the pack file's is refused before anything
+        moves. Returns (refusals [one line per robot], ids that did not answer)."""
+        if self.sock is None:
+            return [], []
+        for link in self.links:
+            link.pinged_at = self.now()
+            self.ping(link)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and any(ln.telemetry is None for ln in self.links):
+            self.drain()
+            time.sleep(0.005)
+        return ([ln.config_bad for ln in self.links if ln.config_bad],
+                [ln.id for ln in self.links if ln.telemetry is None])
 
     def drain(self):
         """Read the robots' datagrams waiting: DRAIN_MAX and DRAIN_MAX_S at most (the rest

@@ -15,7 +15,7 @@ R_NONCE = unhexlify("a1a2a3a4a5a6a7a8")  # robot 3's boot nonce in the examples
 H_NONCE = unhexlify("b1b2b3b4b5b6b7b8")  # the host's session nonce
 T0 = 1767225600000000  # the host's numbers: its clock in us (2026-01-01 00:00 UTC)
 GAINS = {"v_max": 0.25, "k1": 0.125}
-TELE = (2, 0, (1.5, -2.25, 0.75), -1, 1000, 3, 2, 7, (0, 3, 0), 51200, 2500, T0 + 5)
+TELE = (2, 0, (1.5, -2.25, 0.75), -1, 1000, 3, 2, 7, (0, 4, 0), 51200, 2500, T0 + 5, 0x5EED1234)
 
 
 def f32(x):

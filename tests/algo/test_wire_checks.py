@@ -31,7 +31,7 @@ def test_datagram_size_bounds_of_steps_1_2_and_5():
     assert rx.decode(b"XP\x02\x01") == (None, "magic")
     assert rx.decode(b"RP\x02") == (None, "short")
     assert rx.decode(b"RP\x01\x02") == (None, "version")
-    assert rx.decode(b"RP\x02\x02") == (None, "short")  # step 5: fewer than 48 bytes
+    assert rx.decode(b"RP\x03\x02") == (None, "short")  # step 5: fewer than 48 bytes
     assert rx.rx_ok == 0 and rx.rx_bad == 7
 
 
