@@ -71,6 +71,8 @@ class Robot:
         self.last_ack = 0
         self.loop_us = 0
         self.digest = cfg.get("digest") or 0  # of the deployed config (main.py: fwconfig.digest)
+        self.traj = None  # the trajectory set_trajectory gave (shared_algo.trajectory), or None
+        self.parts = None  # a set_trajectory under way: [total, t0, waypoints so far]
         self.told = 0  # set_goal explained once
         self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
         self.old_wire = 0  # packets of another wire version (said once)
@@ -261,13 +263,25 @@ class Robot:
             if self.state == RUNNING:
                 return REFUSED  # stop first: a new controller starts from scratch
             try:
-                self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+                ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+                if self.traj is not None:  # the trajectory stays: the new one follows it too
+                    ctrl.set_trajectory(self.traj)
+                self.ctrl = ctrl
             except Exception as e:  # noqa: BLE001  (compiling its module...): the old one stays
                 gc.collect()
                 self.say("set_controller %s: %s" % (CONTROLLER_IDS[arg], "out of heap loading it (deploy "
                          "with --mpy)" if isinstance(e, MemoryError) else repr(e)))
                 return ERROR
             return OK
+        if op == wire.SET_TRAJECTORY:
+            try:
+                import fwtraj  # only a robot given a trajectory loads it (docs/HEAP.md)
+                return fwtraj.take(self, arg)
+            except MemoryError:
+                self.parts = None
+                gc.collect()
+                self.say("set_trajectory: out of heap (deploy with --mpy)")
+                return ERROR
         if op == wire.SET_GOAL:
             # The robot cannot place a world-frame goal: it knows no absolute position, only
             # what its measurement gives (goal minus load centre), which the relay computes.

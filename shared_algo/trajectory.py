@@ -234,3 +234,29 @@ def track(c, m):
     # a turn by w about the centre: w z x (own position - centre), centre_d = centre - own
     c.tvx = p.vx + w * m.centre_dy
     c.tvy = p.vy - w * m.centre_dx
+
+
+def rows_problem(rows, R, joint_z, rod, samples=20):
+    """Why the rig cannot follow the waypoints rows [(t, x, y, z, tilt, tilt_dir, yaw)], naming
+    the waypoint ("waypoint 2: ..."), or None: times not strictly increasing, a tilt outside
+    [0, 45] degrees, or a pose pose_problem refuses, at a waypoint or between two (sampled
+    `samples` times per segment). What a robot checks a set_trajectory against (its preset's
+    geometry), as a scenario's [[trajectory]] is checked when the file is loaded."""
+    for n in range(len(rows)):
+        w = rows[n]
+        if n and not w[0] > rows[n - 1][0]:
+            return "waypoint %d: t %g s is not after waypoint %d's %g s" % (n, w[0], n - 1, rows[n - 1][0])
+        if not 0.0 <= w[4] <= math.pi / 4:
+            return "waypoint %d: tilt %.1f deg is outside [0, 45] deg" % (n, math.degrees(w[4]))
+        why = pose_problem(Pose(w[1], w[2], w[3], w[4], w[5], w[6]), R, joint_z, rod)
+        if why is not None:
+            return "waypoint %d: cannot be reached: %s" % (n, why)
+    tr = Trajectory(rows)
+    p = Pose()
+    for n in range(1, len(rows)):
+        for k in range(1, samples):
+            t = rows[n - 1][0] + (rows[n][0] - rows[n - 1][0]) * k / samples
+            why = pose_problem(tr.pose_at(t, p), R, joint_z, rod)
+            if why is not None:
+                return "waypoints %d -> %d, at %.2f s: cannot be reached: %s" % (n - 1, n, t, why)
+    return None

@@ -21,8 +21,8 @@ rules and the threat model. Here: numbering and signing (Sender); wire_rx the ch
 import struct
 
 from shared_algo.wire_fmt import *  # noqa: F401,F403  ids, sizes, types, ops, enums, REASONS
-from shared_algo.wire_fmt import (ACK, COMMAND, HEADER, MAX_PACKET, MEASUREMENT, NONCE_LEN,
-                                  TAG_LEN, TELEMETRY, VELOCITY, VERSION, key_pads, mac,
+from shared_algo.wire_fmt import (ACK, COMMAND, HEADER, MAX_PACKET, MAX_WAYPOINTS, MEASUREMENT,
+                                  NONCE_LEN, PART_WAYPOINTS, TAG_LEN, TELEMETRY, VELOCITY, VERSION, key_pads, mac,
                                   new_nonce, nonce_of, put_ack, put_command, put_measurement,
                                   put_telemetry, put_velocity)
 from shared_algo.wire_rx import Receiver  # noqa: F401
@@ -35,6 +35,18 @@ except ImportError:
 
 _U64 = const(0xFFFFFFFFFFFFFFFF)
 _ZERO = bytes(8)
+
+
+def trajectory_parts(rows, t0=0.0):
+    """The set_trajectory arguments that carry a trajectory's waypoints rows [(t, x, y, z, tilt,
+    tilt_dir, yaw)] (at most MAX_WAYPOINTS) from time t0 [s] of the measurements: one a packet,
+    PART_WAYPOINTS at most each, in order; [] rows: one that clears the robot's trajectory."""
+    n = len(rows)
+    if n > MAX_WAYPOINTS:
+        raise ValueError("a trajectory on the wire has at most %d waypoints, got %d" % (MAX_WAYPOINTS, n))
+    if not n:
+        return [(0, 0, t0, [])]
+    return [(k, n, t0, [tuple(w) for w in rows[k:k + PART_WAYPOINTS]]) for k in range(0, n, PART_WAYPOINTS)]
 
 
 def clock_us():

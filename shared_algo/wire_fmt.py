@@ -26,7 +26,7 @@ HOST_CLI = const(241)   # pack arm / start / stop / estop ...
 HOST_TEST = const(242)  # test harnesses (host-in-the-loop, soak)
 HOST_LAST = const(254)  # the highest host id: a robot takes packets from 240..254 only
 TAG_LEN = const(16)
-MAX_PACKET = const(256)  # longer datagrams are 'long' unread; the largest valid one is 153
+MAX_PACKET = const(256)  # longer datagrams are 'long' unread; the largest valid one is 229
 WINDOW = const(32)  # replay window [sequence numbers]
 HEADER = const(32)  # payloads start at this offset of a packet (docs/WIRE.md, Packet):
 # magic 0-1, version 2, type 3, sender 4, dest 5, to_nonce 6-13, from_nonce 14-21, seq 22-29
@@ -44,11 +44,16 @@ ACK = const(5)  # robot -> host
 TYPE_NAMES = (None, "measurement", "velocity", "command", "telemetry", "ack")
 
 # Command ops. arg: SET_GOAL (x, y) [m]; SET_GAINS {name: value}, names from GAIN_NAMES
-# (wire id = index); SET_CONTROLLER a controller id 0..255; the others None.
-ARM, START, STOP, ESTOP, CLEAR_ESTOP, PING, SET_GOAL, SET_GAINS, SET_CONTROLLER = range(1, 10)
+# (wire id = index); SET_CONTROLLER a controller id 0..255; SET_TRAJECTORY (first, total, t0,
+# rows): waypoints first.. of a trajectory of `total` (0: none), rows of (t, x, y, z, tilt,
+# tilt_dir, yaw) [s, m, rad], t0 [s] the measurement time of its time 0; the others None.
+(ARM, START, STOP, ESTOP, CLEAR_ESTOP, PING, SET_GOAL, SET_GAINS, SET_CONTROLLER,
+ SET_TRAJECTORY) = range(1, 11)
+MAX_WAYPOINTS = const(16)  # in one trajectory (set_trajectory's layout: shared_algo/wire_traj.py)
+PART_WAYPOINTS = const(6)  # in one set_trajectory packet (13 + 28 * 6 = 181 payload bytes)
 UNBOUND = (PING, ESTOP, STOP)  # ops a robot takes whatever their nonce and number
 OP_NAMES = (None, "arm", "start", "stop", "estop", "clear_estop", "ping", "set_goal",
-            "set_gains", "set_controller")
+            "set_gains", "set_controller", "set_trajectory")
 GAIN_NAMES = ("k1", "k2", "k3", "v_max", "node_z", "z_tol")
 STATE_NAMES = ("idle", "armed", "running", "stopped", "estop", "fault")  # telemetry state
 MODE_NAMES = ("onboard", "offboard")  # telemetry mode
@@ -101,6 +106,9 @@ def put_command(b, cmd_id, op, arg):
     if op == SET_CONTROLLER:
         b[HEADER + 3] = arg
         return 4
+    if op == SET_TRAJECTORY:  # its layout in a module of its own: loaded only when one is used
+        from shared_algo.wire_traj import put_trajectory
+        return put_trajectory(b, arg, HEADER, PART_WAYPOINTS, MAX_WAYPOINTS)
     if op == SET_GAINS:
         for g in arg:
             if g not in GAIN_NAMES:
@@ -143,6 +151,11 @@ def _command(d, n, cmd_id, op):
         if n != 4:
             return "length"
         arg = d[HEADER + 3]
+    elif op == SET_TRAJECTORY:
+        from shared_algo.wire_traj import parse_trajectory
+        arg = parse_trajectory(d, n, HEADER, PART_WAYPOINTS, MAX_WAYPOINTS)
+        if type(arg) is str:
+            return arg
     elif op == SET_GAINS:
         if n < 4 or n != 4 + 5 * d[HEADER + 3]:
             return "length"

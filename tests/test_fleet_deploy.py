@@ -132,7 +132,7 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
 
         # what is on the board: compiled modules, main.py as source, config and key
         names = sorted(str(p.relative_to(board)) for p in board.rglob("*") if p.is_file())
-        assert names == sorted(["app.mpy", "config.json", "fwconfig.mpy", "hal_unix.mpy",
+        assert names == sorted(["app.mpy", "config.json", "fwconfig.mpy", "fwtraj.mpy", "hal_unix.mpy",
                                 "key.hex", "main.py"] + ["shared_algo/" + n[:-3] + ".mpy"
                                                         for n in firmware.SHARED_FILES]
                                + sorted({c.split(":")[0].replace(".", "/") + ".mpy"  # controllers

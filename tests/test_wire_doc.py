@@ -290,6 +290,10 @@ COMMANDS = [  # (op name, the argument as the Sender takes it, its fields by the
     ("set_gains", {"k1": 0.125, "v_max": 0.0625, "z_tol": 0.015625},
      {"count": 3, "gain[0]": "k1", "value[0]": 0.125, "gain[1]": "v_max", "value[1]": 0.0625,
       "gain[2]": "z_tol", "value[2]": 0.015625}),
+    ("set_trajectory", (1, 3, 2.5, [(0.5, 1.0, 2.0, 0.25, 0.125, 1.5, -0.5), (1.5, 1.25, 2.0, 0.1875, 0.0, 0.0, 0.25)]),
+     {"_count": 2, "first": 1, "total": 3, "t0": 2.5,
+      "t[0]": 0.5, "x[0]": 1.0, "y[0]": 2.0, "z[0]": 0.25, "tilt[0]": 0.125, "tilt_dir[0]": 1.5, "yaw[0]": -0.5,
+      "t[1]": 1.5, "x[1]": 1.25, "y[1]": 2.0, "z[1]": 0.1875, "tilt[1]": 0.0, "tilt_dir[1]": 0.0, "yaw[1]": 0.25}),
 ]
 
 
@@ -299,10 +303,12 @@ def test_command_field_by_field(op, arg, args):
     number, length = op_numbers()[op]
     gid = gain_ids()
     assert gid == {"k1": 0, "k2": 1, "k3": 2, "v_max": 3, "node_z": 4, "z_tol": 5}
-    L = value(length, count=args.get("count", 0))
+    count = args.get("count", args.get("_count", 0))  # _count: a count no field holds (L says it)
+    args = {k: v for k, v in args.items() if not k.startswith("_")}
+    L = value(length, count=count)
     # cmd_id and op, then the argument's fields (the Arguments table): every byte of the payload
     head = [f for f in fields(layout("3 COMMAND"), L=L) if f[2]]
-    argf = fields(layout("3 COMMAND", op), count=args.get("count", 0)) if args else []
+    argf = fields(layout("3 COMMAND", op), count=count) if args else []
     contiguous(sorted(head + argf), 32, 32 + L)
     assert sorted(arg_name(f) for _o, _s, _t, f in argf) == sorted(args)
     want = {"cmd_id": 4660, "op": number}

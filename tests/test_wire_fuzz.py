@@ -1,6 +1,6 @@
 """CPython-only wire tests: the HMAC against the standard library, hypothesis fuzzing of the
 decoder (random bytes, signed random payloads, bit flips, truncations), the replay window
-against a reference model, and the source of the bad-packet corpus that tests/algo/test_wire.py
+against a reference model, and the source of the bad-packet corpus that tests/algo/test_wire_corpus.py
 replays on both interpreters. `python tests/test_wire_fuzz.py --write` puts the corpus and the
 example packets into docs/WIRE.md."""
 import binascii
@@ -118,7 +118,16 @@ def make_corpus():
                                              struct.pack("<d8fB", INF, *[0] * 9))),
         ("obstacle nan", "value", forge(wire.MEASUREMENT, R, 101,
                                         struct.pack("<d8fB2f", *[0] * 9 + [1, 0, NAN]))),
-        ("unknown op 10", "value", cmd(b"\x01\x00\x0a")),
+        ("unknown op 11", "value", cmd(b"\x01\x00\x0b")),
+        ("set_trajectory of 14 bytes", "length", cmd(b"\x01\x00\x0a" + bytes(11))),
+        ("set_trajectory with no waypoint of 2", "value", cmd(b"\x01\x00\x0a" + struct.pack("<BBd", 0, 2, 0))),
+        ("set_trajectory of 17 waypoints", "value",
+         cmd(b"\x01\x00\x0a" + struct.pack("<BBd", 0, 17, 0) + bytes(28))),
+        ("set_trajectory waypoints past its total", "value",
+         cmd(b"\x01\x00\x0a" + struct.pack("<BBd", 1, 1, 0) + bytes(28))),
+        ("set_trajectory t0 inf", "value", cmd(b"\x01\x00\x0a" + struct.pack("<BBd", 0, 1, INF) + bytes(28))),
+        ("set_trajectory waypoint nan", "value",
+         cmd(b"\x01\x00\x0a" + struct.pack("<BBd7f", 0, 1, 0, 0, 0, 0, NAN, 0, 0, 0))),
         ("op 0", "value", cmd(b"\x01\x00\x00")),
         ("goal nan", "value", cmd(b"\x01\x00\x07" + struct.pack("<2f", 0, NAN))),
         ("no gains", "value", cmd(b"\x01\x00\x08\x00")),
@@ -407,7 +416,11 @@ def test_bad_keys_and_arguments_raise():
     assert raises(tx.measurement, R, m)
     assert raises(tx.command, R, 1, wire.SET_GAINS, {"kp": 1.0})
     assert raises(tx.command, R, 1, wire.SET_GAINS, {})
-    assert raises(tx.command, R, 1, 0) and raises(tx.command, R, 1, 10)
+    assert raises(tx.command, R, 1, 0) and raises(tx.command, R, 1, 11)
+    w = (0.0,) * 7
+    assert raises(tx.command, R, 1, wire.SET_TRAJECTORY, (0, 7, 0.0, [w] * 7))  # 6 a packet
+    assert raises(tx.command, R, 1, wire.SET_TRAJECTORY, (0, 17, 0.0, [w]))  # 16 in all
+    assert raises(tx.command, R, 1, wire.SET_TRAJECTORY, (1, 1, 0.0, [w]))  # past its total
     assert raises(tx.raw, 1, R, bytes(209))
 
 

@@ -153,11 +153,13 @@ def margin(need_kb, heap_kb):
     return 1.0 - need_kb / float(heap_kb)
 
 
-def firmware_soak(controller, mpy, heap_kb, iterations=SOAK_ITERATIONS):
-    """The firmware with `controller` through a short soak; -> (passed, figures or reason)."""
+def firmware_soak(controller, mpy, heap_kb, iterations=SOAK_ITERATIONS, trajectory=False):
+    """The firmware with `controller` through a short soak (following the `tip` trajectory, sent
+    by set_trajectory, if `trajectory`); -> (passed, figures or reason)."""
     from host.fleet import soak  # the host-side driver of the firmware on the unix port
     try:
-        return True, soak.soak(iterations, heap="%dK" % heap_kb, controller=controller, mpy=mpy)
+        return True, soak.soak(iterations, heap="%dK" % heap_kb, controller=controller, mpy=mpy,
+                               trajectory=trajectory)
     except RuntimeError as e:
         return False, str(e)
 
@@ -181,24 +183,24 @@ def module_table(names, only, exe, mpy_dir, out):
 
 def firmware_table(only, out):
     """The --firmware --bisect table; returns the number under the margin."""
-    out("%-28s %9s %9s %7s %22s" % ("firmware", "needs KB", "heap KB", "spare",
+    out("%-34s %9s %9s %7s %22s" % ("firmware", "needs KB", "heap KB", "spare",
                                    "free after gc, worst"))
     short = 0
     for c in [only] if only else controllers():
-        for mpy in (False, True):
-            label = "%s, %s" % (c, ".mpy" if mpy else "source")
-            need = smallest_heap(lambda kb: firmware_soak(c, mpy, kb)[0], 32, 2 * ROBOT_HEAP_KB)
-            ok, r = firmware_soak(c, mpy, ROBOT_HEAP_KB)
+        for traj, mpy in ((False, False), (False, True), (True, False), (True, True)):
+            label = "%s%s, %s" % (c, " + trajectory" if traj else "", ".mpy" if mpy else "source")
+            need = smallest_heap(lambda kb: firmware_soak(c, mpy, kb, trajectory=traj)[0], 32, 2 * ROBOT_HEAP_KB)
+            ok, r = firmware_soak(c, mpy, ROBOT_HEAP_KB, trajectory=traj)
             free = "%d B" % r["min_after_gc"] if ok else "does not run"
             if need is None:
-                out("%-28s %9s %9d %7s %22s" % (label, "> %d" % (2 * ROBOT_HEAP_KB),
+                out("%-34s %9s %9d %7s %22s" % (label, "> %d" % (2 * ROBOT_HEAP_KB),
                                                  ROBOT_HEAP_KB, "-", free))
                 short += mpy
                 continue
             spare = margin(need, ROBOT_HEAP_KB)
             under = spare < 1 - MARGIN
             short += under and mpy  # from source is for information: deploy with --mpy
-            out("%-28s %9d %9d %6.1f%% %22s%s" % (label, need, ROBOT_HEAP_KB, 100 * spare, free,
+            out("%-34s %9d %9d %6.1f%% %22s%s" % (label, need, ROBOT_HEAP_KB, 100 * spare, free,
                                                    "" if not under else "  UNDER 15 %" if mpy
                                                    else "  (deploy with --mpy)"))
     return short

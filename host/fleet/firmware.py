@@ -22,12 +22,13 @@ SHARED = ROOT / "shared_algo"
 # half-finished upload never starts a new entry point with old modules.
 SHARED_FILES = ("__init__.py", "params.py", "sensing.py", "controller.py", "omni.py", "wire.py",
                 "wire_fmt.py", "wire_rx.py",
-                "trajectory.py")  # imported by a controller only when it is given a trajectory (issue 16)
+                "trajectory.py",  # imported by a controller only when it is given a trajectory (issue 16)
+                "wire_traj.py")  # imported by the wire only when a set_trajectory comes
 # plus the module of every controller the registry imports on first use (a robot can be told to
 # run any registered controller; shared_algo/controller.py CONTROLLERS, "module:Class")
 CONTROLLER_FILES = tuple(sorted({c.split(":")[0].rsplit(".", 1)[-1] + ".py"
                                  for c in CONTROLLERS.values() if isinstance(c, str)}))
-FIRMWARE_FILES = ("app.py", "fwconfig.py")
+FIRMWARE_FILES = ("app.py", "fwconfig.py", "fwtraj.py")  # fwtraj: imported on a set_trajectory
 HAL_FILES = {"esp32": ("boot.py", "hal_esp32.py")}  # by sys.platform of the board
 HAL_OTHER = ("hal_unix.py",)  # the unix port (host-in-the-loop, and the deploy tests)
 ENTRY = "main.py"

@@ -344,14 +344,20 @@ def heap_figures(samples):
 
 
 def soak(iterations, heap=None, n_obs=3, progress=None, timeout_s=2.0, controller="toggle",
-         mpy=False):
+         mpy=False, trajectory=False):
     """Run the soak with the robot running `controller` (from .mpy bytecode if `mpy`); returns
-    a dict of figures. Raises RuntimeError if the robot stops answering."""
+    a dict of figures. Raises RuntimeError if the robot stops answering. trajectory: the robot is
+    first sent the `tip` scenario's trajectory (set_trajectory; preset paper-sim) and follows it."""
     heap = heap or robot_heap()
-    cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "lab", "controller": controller}
+    cfg = {"id": 0, "clock": "lockstep", "mode": "onboard", "preset": "paper-sim" if trajectory else "lab",
+           "controller": controller}
+    ops = [(wire.ARM, None), (wire.START, None)]
+    if trajectory:
+        from sim_harness.scenario import load  # noqa: PLC0415
+        ops[:0] = [(wire.SET_TRAJECTORY, a) for a in wire.trajectory_parts(load("tip").waypoints(), 0.0)]
     with FirmwareProcess(cfg, heap=heap, mpy=mpy) as fw:
-        for op in (wire.ARM, wire.START):
-            if fw.command(op) != "ok":
+        for op, arg in ops:
+            if fw.command(op, arg) != "ok":
                 raise RuntimeError("robot did not take %s:\n%s" % (wire.OP_NAMES[op], fw.console()))
         m = example_measurement(n_obs=n_obs)
         samples = []

@@ -57,6 +57,9 @@ class PackConfig:
     # robot id -> (config digest, firmware version) its telemetry must report: from the pack
     # file (host.fleet.packfile.digest); empty for an old relay config (nothing to compare with)
     digests: dict = dataclasses.field(default_factory=dict)
+    # the desired pose trajectory ([[trajectory]], [[relay.trajectory]] in a pack file; issue 16):
+    # waypoints [(t, x, y, z, tilt, tilt_dir, yaw)] in s, m, rad, t from when every robot runs
+    trajectory: list = dataclasses.field(default_factory=list)
 
     def controller_params(self):
         return algo_params.controller_params(self.preset, extra=parameter_defaults(), **self.gains)
@@ -135,7 +138,7 @@ def _known(where, table, known):
 def parse(doc, path="<pack config>"):
     cfg = PackConfig(path=str(path))
     cfg.robot_index = {}
-    _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller"})
+    _known(path, doc, {"pack", "mocap", "load", "robots", "obstacles", "controller", "trajectory"})
     pk = doc.get("pack", {})
     _known("%s: pack" % path, pk, {"preset", "mode", "controller", "key_file", "rate_hz", "sensor_range_m",
                                    "goal", "route", "tilt_stop_deg", "frame_timeout_ms", "min_mocap_hz", "min_packet_hz",
@@ -175,6 +178,8 @@ def parse(doc, path="<pack config>"):
             raise PackConfigError("%s: controller.%s: unknown controller parameter (known: %s)"
                                   % (path, k, ", ".join(known)))
         cfg.gains[k] = _num("%s: controller.%s" % (path, k), v)
+    if "trajectory" in doc:
+        cfg.trajectory = _trajectory_section(cfg, doc["trajectory"], path)
     _load_section(cfg, doc.get("load"), path)
     _robots_section(cfg, doc.get("robots"), path)
     obs = doc.get("obstacles", [])
@@ -185,6 +190,48 @@ def parse(doc, path="<pack config>"):
         _known(w, o, {"body", "radius_m"})
         cfg.obstacle_bodies.append((_str(w + ".body", o.get("body")), _num(w + ".radius_m", o.get("radius_m"), 0.001, 10)))
     return cfg
+
+
+def _trajectory_section(cfg, value, path):
+    """[[trajectory]] tables, as a scenario's (sim_harness.scenario: t_s, xy, height_m, tilt_deg,
+    tilt_dir_deg, yaw_deg; a field left out keeps the waypoint before's) -> waypoint rows. The
+    relay does not know where the load starts, so the first waypoint gives xy and yaw_deg; its
+    height defaults to the controller's node_z. Each waypoint is checked as a robot checks it
+    (shared_algo.trajectory.rows_problem: times, tilt, the rods' reach on the way too), the bad
+    one named; at most wire.MAX_WAYPOINTS (what set_trajectory carries)."""
+    import re  # noqa: PLC0415
+    from shared_algo import trajectory, wire  # noqa: PLC0415
+    from sim_harness.scenario import ScenarioError, _trajectory  # noqa: PLC0415
+    try:
+        tables = _trajectory(path, value)
+    except ScenarioError as e:
+        raise PackConfigError(str(e)) from None
+    for k in ("xy", "yaw_deg"):
+        if k not in tables[0]:
+            raise PackConfigError("%s: trajectory[0].%s: missing: the relay does not know the load's start, so "
+                                  "the first waypoint says it" % (path, k))
+    if len(tables) > wire.MAX_WAYPOINTS:
+        raise PackConfigError("%s: trajectory: %d waypoints, the robots take at most %d (set_trajectory)"
+                              % (path, len(tables), wire.MAX_WAYPOINTS))
+    if cfg.goal is not None or cfg.route != "straight":
+        raise PackConfigError("%s: trajectory: give a trajectory or pack.goal / pack.route, not both: the "
+                              "trajectory's centre is the goal" % path)
+    prev = {"height_m": cfg.controller_params()["node_z"], "tilt_deg": 0.0, "tilt_dir_deg": 0.0}
+    rows = []
+    for w in tables:
+        prev = dict(prev, **{k: v for k, v in w.items() if k != "t_s"})
+        rows.append((float(w["t_s"]), float(prev["xy"][0]), float(prev["xy"][1]), float(prev["height_m"]),
+                     math.radians(prev["tilt_deg"]), math.radians(prev["tilt_dir_deg"]),
+                     math.radians(prev["yaw_deg"])))
+    if rows[0][0] < 0:
+        raise PackConfigError("%s: trajectory[0].t_s: %g s is before the start" % (path, rows[0][0]))
+    g = algo_params.geometry(cfg.preset)
+    why = trajectory.rows_problem(rows, g["circumradius_m"], g["joint_z_m"], g["rod_m"])
+    if why is not None:  # "waypoint 2: ..." as the file names it: trajectory[2]
+        why = re.sub(r"^waypoints? (\d+)(?: -> (\d+))?", lambda m: "trajectory[%s]" % m.group(1) + (
+            " -> trajectory[%s]" % m.group(2) if m.group(2) else ""), why)
+        raise PackConfigError("%s: %s" % (path, why))
+    return rows
 
 
 def _load_section(cfg, ld, path):
@@ -380,6 +427,7 @@ RELAY_FIELDS = ("key_file", "rate_hz", "sensor_range_m", "goal", "route", "tilt_
                 "frame_timeout_ms", "min_mocap_hz", "min_packet_hz", "room_m", "max_speed_m_s")
 DEFAULT_CORNERS = ["corner0", "corner1", "corner2"]  # the load's corner bodies, by default
 _RENAMED = (("pack.key_file", "relay.key_file"), ("load", "relay.load"), ("obstacles", "relay.obstacles"),
+            ("trajectory", "relay.trajectory"),
             ("controller.", "pack.params."), ("robots[", "robot["))
 
 
@@ -398,7 +446,7 @@ def from_pack_file(path):
     except FleetError as e:
         raise PackConfigError("; ".join(e.lines)) from None
     relay = pack.tables.get("relay", {})
-    known = set(RELAY_FIELDS) | {"load", "obstacles"}
+    known = set(RELAY_FIELDS) | {"load", "obstacles", "trajectory"}
     for k in relay:
         if k not in known:
             raise PackConfigError("%s: relay.%s: unknown field (known: %s)" % (path, k, ", ".join(sorted(known))))
@@ -415,6 +463,7 @@ def from_pack_file(path):
            "mocap": pack.tables.get("mocap", {}),
            "load": relay.get("load", {"corners": list(DEFAULT_CORNERS)}),
            "obstacles": relay.get("obstacles", []),
+           **({"trajectory": relay["trajectory"]} if "trajectory" in relay else {}),
            "controller": dict(pack.defaults.get("params", {})),
            "robots": [{"id": r["id"], "body": r["body"],
                        "address": r["address"][0] if r["address"] else "pack-%d.local" % r["id"],

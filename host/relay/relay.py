@@ -85,6 +85,8 @@ class RobotLink:
         self.sent_at_telemetry = 0  # packets sent when its newest telemetry came
         self.loss_mark = None  # (sent_at_telemetry, the robot's rx count) at the last status
         self.config_bad = None  # why its deployed config is refused (packconfig digests), once told
+        self.traj_pending = {}  # set_trajectory cmd_id -> when sent [s], until the robot acks it
+        self.traj_refused = 0  # set_trajectory packets it answered other than ok
         self.pinged_at = None  # when it was last pinged for its boot nonce [s]
         self.pings = 0  # pings sent to it (not in sent: they carry no setpoint)
 
@@ -127,6 +129,13 @@ class Relay:
         self._streamed_from = None
         self.missing = {}  # config field -> warning, for each configured body not streamed
         self.guard = RelayGuard(cfg)  # input checks, stall watch (host/relay/guard.py)
+        self.traj = self.traj_t0 = None  # the desired pose trajectory, and its start [s, mocap time]
+        if cfg.trajectory:
+            from shared_algo.trajectory import Pose, Trajectory  # noqa: PLC0415
+            self.traj = Trajectory(cfg.trajectory)
+            self.traj_pose = Pose()
+            self.state.goal_x, self.state.goal_y = cfg.trajectory[0][1], cfg.trajectory[0][2]
+            self.goal_set = True  # until it starts, the goal is the first waypoint's centre
 
     def _resolve(self, resolve, robot):
         try:
@@ -257,6 +266,8 @@ class Relay:
         self.frame_times.append(now)
         self._see(snap.bodies)
         agents_ok, load_ok = self.estimate(self.guard.check(snap, now, self))  # bad poses: lost
+        if self.traj_t0 is not None:  # the goal: the trajectory's centre now (trajectory_goal)
+            self.trajectory_goal()
         if self.recorder is not None:
             self.recorder.mocap(snap)
         if not load_ok:
@@ -319,6 +330,60 @@ class Relay:
             self.route_at, self.route_discs = now, list(st.discs)
             self.plans += 1
         self.route.aim(st)
+
+    # ---- the desired pose trajectory (cfg.trajectory, issue 16) -------------------------------
+    def trajectory_goal(self):
+        """The goal each robot is told: the trajectory's desired centre at this frame's time."""
+        p = self.traj.pose_at(self.state.t - self.traj_t0, self.traj_pose)
+        self.state.goal_x = p.x
+        self.state.goal_y = p.y
+
+    def start_trajectory(self):
+        """Once every robot's telemetry says running (and a frame has given the time): the
+        trajectory's time 0 is this frame's time. Onboard, each robot is sent it (set_trajectory,
+        acknowledged, resent by resend_trajectory) and follows it itself; offboard, the relay's
+        controllers do. Until then the goal is the first waypoint's centre."""
+        running = wire.STATE_NAMES.index("running")
+        if not self.frames or not all(ln.telemetry is not None and ln.telemetry["state"] == running
+                                      for ln in self.links):
+            return
+        t0 = self.traj_t0 = self.state.t
+        if self.controllers is not None:
+            from shared_algo.trajectory import Trajectory  # noqa: PLC0415
+            shifted = Trajectory([(w[0] + t0,) + tuple(w[1:]) for w in self.cfg.trajectory])
+            for k in self.controllers:
+                k.set_trajectory(shifted)
+        else:
+            for link in self.links:
+                self.send_trajectory(link)
+        self.warn("trajectory started at mocap time %.3f s, every robot running (%d waypoints, %.1f s)"
+                  % (t0, len(self.cfg.trajectory), self.cfg.trajectory[-1][0]))
+
+    def send_trajectory(self, link):
+        """The whole trajectory to one robot, from waypoint 0 (its packets in order)."""
+        link.traj_pending = {}
+        for arg in wire.trajectory_parts(self.cfg.trajectory, self.traj_t0):
+            self._cmd += 1
+            link.traj_pending[self._cmd] = self.now()
+            self._send(link, self.tx.command(link.id, self._cmd, wire.SET_TRAJECTORY, arg))
+
+    def resend_trajectory(self, older_than_s=0.5):
+        """Onboard: to each robot with a set_trajectory packet not acknowledged for older_than_s,
+        the whole again (with the status, once a second)."""
+        now = self.now()
+        for link in self.links:
+            if link.traj_pending and now - min(link.traj_pending.values()) > older_than_s:
+                self.send_trajectory(link)
+
+    def _trajectory_ack(self, link, cmd_id, result):
+        if link.traj_pending.pop(cmd_id, None) is None or result == 0:
+            return
+        link.traj_refused += 1
+        if link.traj_refused >= 3:  # checked as the robot checks it, so not for a reason of its own
+            self.stop_pack("robot %d answered set_trajectory %s %d times (its console says why)"
+                           % (link.id, wire.RESULT_NAMES[result], link.traj_refused))
+        else:
+            self.send_trajectory(link)  # a packet lost or out of order: the whole again
 
     def on_silence(self):
         """Call when no frame came: after frame_timeout_ms every robot gets a stop."""
@@ -391,8 +456,14 @@ class Relay:
                     self.tx.bind(sender, self.rx.from_nonce, x["seen"])  # its boot nonce
                     if self.cfg.digests:
                         self._check_config(link, x)
+            if self.traj is not None and self.traj_t0 is None:
+                self.start_trajectory()
             if self.recorder is not None:
                 self.recorder.telemetry(sender, x)
+        elif kind == wire.ACK and self.traj is not None:
+            for link in self.links:
+                if link.id == self.rx.sender:
+                    self._trajectory_ack(link, x[0], x[1])
 
     def _check_config(self, link, x):
         """A robot whose deployed config (its telemetry's digest and firmware version) is not
@@ -454,6 +525,10 @@ class Relay:
         if self.route is not None:
             out["route"] = {"length_m": self.route.length_m, "round": self.route.routed, "plans": self.plans,
                             "aim": [self.state.goal_x, self.state.goal_y]}
+        if self.traj is not None:
+            self.resend_trajectory()
+            out["trajectory"] = {"t0": self.traj_t0, "end_s": self.traj.end_s(),
+                                 "t_s": None if self.traj_t0 is None else self.state.t - self.traj_t0}
         out["warnings"] += list(self.missing.values())
         shown = set(self.missing.values())
         out["news"] = []  # the warnings among them that happened once (not conditions that last)
@@ -530,6 +605,10 @@ def status_line(s):
         parts.append("relay p50/p99 %.2f/%.2f ms" % (s["latency_ms_p50"], s["latency_ms_p99"]))
     if s["tilt_deg"] is not None:
         parts.append("tilt %.1f deg" % s["tilt_deg"])
+    if s.get("trajectory"):
+        tr = s["trajectory"]
+        parts.append("trajectory %s" % ("waits for every robot running" if tr["t_s"] is None else
+                                        "%.1f of %.1f s" % (tr["t_s"], tr["end_s"])))
     if s.get("route"):
         r = s["route"]
         parts.append("route %.1f m round %d (plan %d)" % (r["length_m"], r["round"], r["plans"]))

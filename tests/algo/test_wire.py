@@ -68,8 +68,10 @@ def host_and_robot():
     return h, wire.Sender(KEY, R, 1, R_NONCE)
 
 
-def examples():
-    """The example packets of docs/WIRE.md: [(name, packet)]."""
+def examples(trajectory=True):
+    """The example packets of docs/WIRE.md: [(name, packet)] (but the last, set_trajectory's,
+    unless trajectory: test_wire_corpus.py checks that one, so that this module's heap does not
+    load shared_algo/wire_traj.py)."""
     h, r = host_and_robot()
     return [("measurement", bytes(h.measurement(R, meas()))),
             ("velocity", bytes(h.velocity(R, 0.25, -0.125, 0.5, 1.5))),
@@ -79,12 +81,18 @@ def examples():
             ("set_controller", bytes(h.command(R, 9, wire.SET_CONTROLLER, 2))),
             ("estop", bytes(h.command(255, 10, wire.ESTOP))),  # to all: no nonce, unchecked
             ("telemetry", bytes(r.telemetry(wire.HOST, *TELE, to=H_NONCE))),
-            ("ack", bytes(r.ack(wire.HOST, 7, 0, to=H_NONCE)))]
+            ("ack", bytes(r.ack(wire.HOST, 7, 0, to=H_NONCE)))] + (
+        [("set_trajectory", bytes(h.command(R, 11, wire.SET_TRAJECTORY, (0, 2, 12.5, [  # test_wire_corpus.TRAJ
+            (0.0, 1.0, 2.0, 0.25, 0.0, 0.0, 0.0), (4.0, 1.5, 2.0, 0.1875, 0.125, 1.5, -0.5)]))))] if trajectory else [])
 
 
 def test_examples_encode_and_decode_every_type():
-    ex = examples()
-    assert list(doc_block("wire-examples")) == ex
+    ex = examples(trajectory=False)
+    k = 0
+    for line in doc_block("wire-examples"):  # the page's, one by one; its last is test_wire_corpus's
+        assert line == ex[k] if k < len(ex) else line[0] == "set_trajectory", line[0]
+        k += 1
+    assert k == len(ex) + 1
     made = [p for name, p in ex]
     bot = wire.Receiver(KEY, R, R_NONCE)
     got = []
@@ -153,29 +161,3 @@ def test_sequence_numbers_per_destination_64_bit_no_wrap():
         assert False
     except ValueError:
         pass
-
-
-def test_bad_packet_corpus():
-    for form in (bytes, bytearray, memoryview):
-        rx = wire.Receiver(KEY, R, R_NONCE)
-        m = meas(1)
-        want = dict.fromkeys(wire.REASONS, 0)
-        ok = 0
-        for head, pkt in doc_block("wire-corpus"):  # reason (ok: accepted) and name
-            reason = head.split(" ")[0]
-            got = rx.decode(form(pkt), m)
-            if reason == "ok":
-                assert got[0] in (wire.VELOCITY, wire.COMMAND), (head, got)
-                assert rx.checked == (got[0] == wire.VELOCITY), head  # a stop, unchecked
-                ok += 1
-            else:
-                assert got == (None, reason), (head, got)
-                want[reason] += 1
-            assert fields(m) == fields(meas(1))  # m untouched by every reject
-        c = rx.counts()
-        for reason in wire.REASONS:
-            assert want[reason] > 0 or reason == "memory", "the corpus lacks " + reason
-            assert c[reason] == want[reason], reason
-        assert c["ok"] == rx.rx_ok == ok and c["missed"] == 1 and c["unchecked"] == ok - 3
-        assert rx.rx_bad == sum(want.values())
-        assert rx.decode(bytes(300)) == (None, "long")
