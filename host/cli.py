@@ -315,6 +315,13 @@ def do_hil(args):
         summary["final_tilt_deg"], summary["goal_error_m"]))
     for line in explain_all(summary["failures"]):
         print("  why: " + line)
+    if summary.get("trajectory_rms_orientation_error_deg") is not None:  # a [[trajectory]], followed on the robots
+        print("  trajectory (%s): orientation error RMS %.2f, max %.2f deg; yaw error RMS %.2f deg; height error "
+              "RMS %.1f, max %.1f mm" % (
+                  "each robot follows it on board" if summary["mode"] == "onboard" else "the host's controllers",
+                  summary["trajectory_rms_orientation_error_deg"], summary["trajectory_max_orientation_error_deg"],
+                  summary["trajectory_rms_yaw_error_deg"], 1000 * summary["trajectory_rms_height_error_m"],
+                  1000 * summary["trajectory_max_height_error_m"]))
     if summary["clock"] == "realtime":
         print("  real time: %.2f s wall for %.2f s simulated at %g Hz; %d late ticks, worst lag %.1f ms; "
               "telemetry %g Hz" % (summary["wall_s"], summary["horizon_s"], summary["rate_hz"],

@@ -478,6 +478,9 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         raise HilError("telemetry_hz must be in (0, 100], not %r" % telemetry_hz)
     if not reply_timeout_s > 0:
         raise HilError("reply_timeout_s must be > 0, not %r" % reply_timeout_s)
+    traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
+    if traj is not None and world == "motive":
+        raise HilError("world=motive with a [[trajectory]]: not yet (the relay follows one: docs/LAB.md)")
     start = start_configuration(sc, random.Random(sc.seed))
     pack, headings = start.pack, start.headings
     g = sc.geometry
@@ -495,12 +498,17 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
     n_steps = int(round((horizon_s if horizon_s is not None else sc.duration_s) * sc.rate_hz))
     c = pack.centre()
     goal = sc.goal if sc.goal is not None else (c[0], c[1])
+    if traj is not None:  # as sim_harness.runner: the metrics' goal is where it ends
+        goal = (traj.rows[-1][1], traj.rows[-1][2])
     state = world_state(sc, pack, headings)
     state.goal_x, state.goal_y = goal
     metrics = Metrics(sc, g, goal)
     trace = Trace()
     meas = [Measurement() for _ in range(N_AGENTS)]
     host_ctrl = [make_controller(sc.controller, i, params) for i in range(N_AGENTS)] if mode == "offboard" else None
+    if traj is not None and host_ctrl is not None:  # offboard: the host's controllers follow it
+        for k in host_ctrl:
+            k.set_trajectory(traj)
     ses = Session(clock, key, specs, uplink, link_seed, reply_timeout_s)
     timing = {}
     try:
@@ -511,8 +519,13 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
                 cfg["telemetry_hz"] = telemetry_hz
             ses.start(cfg, heap, mpy)
         gains = {k: params[k] for k in wire_fmt.GAIN_NAMES}
+        # onboard: each robot is sent the trajectory (set_trajectory, time 0 at the simulation's
+        # start), and follows it itself; offboard: the host's controllers do
+        parts = wire.trajectory_parts(sc.waypoints(), 0.0) if traj is not None and mode == "onboard" else []
+        ops = [(wire.SET_GAINS, gains)] + [(wire.SET_TRAJECTORY, a) for a in parts] + [(wire.ARM, None),
+                                                                                      (wire.START, None)]
         for i, r in enumerate(ses.robots):
-            for op, arg in ((wire.SET_GAINS, gains), (wire.ARM, None), (wire.START, None)):
+            for op, arg in ops:
                 res = ses.command(i, op, arg)
                 if res != "ok":
                     if res is None and r.proc.poll() is not None:
@@ -525,7 +538,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
             _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick, ses, dt, n_steps)
         else:
             step_args = (sc, mode, pack, headings, state, meas, host_ctrl, metrics, trace, on_tick, ses, dt,
-                         n_steps, plan_route(sc, pack))
+                         n_steps, FollowPose(traj) if traj is not None else plan_route(sc, pack))
             if clock == "lockstep":
                 _run_lockstep(*step_args)
             else:
@@ -565,6 +578,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         "horizon_s": n_steps * dt, "rate_hz": sc.rate_hz,
         "per_robot": per_robot,
     }
+    summary.update((k, v) for k, v in s.items() if k.startswith("trajectory_"))  # [[trajectory]]
     if clock == "realtime":
         summary["telemetry_hz"] = telemetry_hz
         summary["link"] = {"uplink": uplink, "seed": link_seed, "robots": [ses.down[i].spec() for i in range(N_AGENTS)]}
@@ -576,6 +590,21 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         summary["estop"] = [{k: e[k] for k in ("robot", "t", "result", "ack_s", "telemetry_s")}
                             for e in ses.estops]
     return summary, trace
+
+
+class FollowPose:
+    """The goal each tick as the trajectory's desired centre at that time (as sim_harness.runner
+    sets it): what each robot's measurement reports, goal minus load centre."""
+
+    def __init__(self, traj):
+        from shared_algo.trajectory import Pose
+        self.traj = traj
+        self.pose = Pose()
+
+    def aim(self, state):
+        p = self.traj.pose_at(state.t, self.pose)
+        state.goal_x = p.x
+        state.goal_y = p.y
 
 
 def _setpoint(mode, i, r, m, host_ctrl):
