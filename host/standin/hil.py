@@ -479,8 +479,6 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
     if not reply_timeout_s > 0:
         raise HilError("reply_timeout_s must be > 0, not %r" % reply_timeout_s)
     traj = sc.trajectory_plan() if getattr(sc, "trajectory", None) else None
-    if traj is not None and world == "motive":
-        raise HilError("world=motive with a [[trajectory]]: not yet (the relay follows one: docs/LAB.md)")
     start = start_configuration(sc, random.Random(sc.seed))
     pack, headings = start.pack, start.headings
     g = sc.geometry
@@ -521,7 +519,9 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
         gains = {k: params[k] for k in wire_fmt.GAIN_NAMES}
         # onboard: each robot is sent the trajectory (set_trajectory, time 0 at the simulation's
         # start), and follows it itself; offboard: the host's controllers do
-        parts = wire.trajectory_parts(sc.waypoints(), 0.0) if traj is not None and mode == "onboard" else []
+        # (world motive: the relay sends it, when it sees every robot running: relay.start_trajectory)
+        parts = (wire.trajectory_parts(sc.waypoints(), 0.0)
+                 if traj is not None and mode == "onboard" and world == "direct" else [])
         ops = [(wire.SET_GAINS, gains)] + [(wire.SET_TRAJECTORY, a) for a in parts] + [(wire.ARM, None),
                                                                                       (wire.START, None)]
         for i, r in enumerate(ses.robots):
@@ -676,6 +676,8 @@ def _run_lockstep_motive(sc, mode, pack, headings, goal, metrics, trace, on_tick
         cfg = motive_world.relay_config(sc, [r.port for r in ses.robots], mode=mode, goal=goal)
     except ValueError as e:
         raise HilError(str(e)) from None
+    if getattr(sc, "trajectory", None):  # as the pack file's [[relay.trajectory]]: the relay runs it
+        cfg.trajectory = sc.waypoints()
     current = [motive_world.pack_bodies(sc, pack, headings)]
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
