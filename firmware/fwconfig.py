@@ -217,9 +217,11 @@ def check(raw, where, hal):
 
 
 # What the config digest leaves out: the secrets and the key file (not the config's to tell),
-# and the WiFi name (PACK_WIFI_SSID may override the pack file's). Everything else `pack deploy`
-# wrote is in it: id (so the node), mode, controller, preset, params, wheels, pins, port, clock ...
-NOT_DIGESTED = ("key", "key_file", "wifi_password", "wifi_ssid")
+# the WiFi name (PACK_WIFI_SSID may override the pack file's), and where the robot listens (port,
+# bind: a robot on another one is not reached at the pack file's address at all, and a proxy or a
+# rehearsal may stand between). Everything else `pack deploy` wrote is in it: id (so the node),
+# mode, controller, preset, params, wheels, pins, timeout, telemetry rate, clock ...
+NOT_DIGESTED = ("bind", "key", "key_file", "port", "wifi_password", "wifi_ssid")
 
 
 def _enc(x, out):

@@ -37,11 +37,12 @@ def test_the_robot_reports_the_digest_the_host_computes_and_each_field_changes_i
     seen = {want}
     for k, v in (("id", 3), ("controller", "toggle"), ("params", {"k1": 0.124, "trim_tau": 0.07}),
                  ("preset", "paper-sim"), ("wheel_offset_rad", 0.2), ("mode", "offboard"),
-                 ("port", robot.cfg["port"] + 1), ("motor_invert", [False, False, False])):
+                 ("timeout_ms", 400), ("motor_invert", [False, False, False])):
         d = fw.digest(_checked(dict(robot.cfg, **{k: v})))
         assert d not in seen, k
         seen.add(d)
-    for k, v in (("wifi_ssid", "other"), ("wifi_password", "secret"), ("_comment", "x")):
+    for k, v in (("wifi_ssid", "other"), ("wifi_password", "secret"), ("_comment", "x"),
+                 ("port", robot.cfg["port"] + 1), ("bind", "127.0.0.2")):  # where it listens: not in it
         assert fw.digest(_checked(dict(robot.cfg, **{k: v}))) == want, k
 
 

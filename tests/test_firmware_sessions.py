@@ -78,9 +78,14 @@ def pack_home(tmp_path, monkeypatch):
     return home.create_key(home.ensure_home() / "key.hex")
 
 
-def pack_file(port):
-    (home.home() / "pack.toml").write_text(
-        '[pack]\npreset = "paper-sim"\nport = %d\n[[robot]]\nid = 0\naddress = "127.0.0.1"\n' % port)
+def pack_file(port, cfg):
+    """The pack file of the one robot (config cfg, as it runs: its config digest is the file's),
+    reached at 127.0.0.1:port (its own, or a man in the middle's)."""
+    own = "".join("%s = %s\n" % (k, '"%s"' % v if isinstance(v, str) else v)
+                  for k, v in sorted(cfg.items()) if k not in ("id", "port", "preset"))
+    (home.home() / "pack.toml").write_text(  # the pack's preset: the relay's config is checked against it
+        '[pack]\npreset = "%s"\nport = %d\n[[robot]]\nid = 0\naddress = "127.0.0.1"\n%s'
+        % (cfg.get("preset", "lab"), port, own))
 
 
 def quiet(*names):
@@ -160,7 +165,7 @@ def ops(packets, key):
 
 def test_a_capture_replayed_after_a_restart_leaves_the_robot_idle_and_its_motors_still(pack_home, tmp_path):
     key = pack_home
-    cfg = dict(GEOM, id=0, mode="offboard", port=soak.free_port(), telemetry_hz=20)
+    cfg = dict(GEOM, id=0, mode="offboard", preset="paper-sim", port=soak.free_port(), telemetry_hz=20)
     sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(5)]
     for s in sinks:
         s.bind(("127.0.0.1", 0))
@@ -168,13 +173,13 @@ def test_a_capture_replayed_after_a_restart_leaves_the_robot_idle_and_its_motors
         with soak.FirmwareProcess(cfg, key=key) as fw:
             mid = Middle(fw.addr)
             try:
-                pack_file(mid.port)
+                pack_file(mid.port, cfg)
                 quiet("arm", "start")  # through the socket in the middle: captured
             finally:
                 mid.close()
             # the relay drives it (offboard: velocities) and records every packet it sends; the
             # pack file says where the robot is now (the relay checks its config against it)
-            pack_file(fw.port)
+            pack_file(fw.port, cfg)
             (tmp_path / "pack.key").write_text(key.hex())
             os.chmod(tmp_path / "pack.key", 0o600)
             ports = [fw.port] + [s.getsockname()[1] for s in sinks]
@@ -212,7 +217,7 @@ def test_a_capture_replayed_after_a_restart_leaves_the_robot_idle_and_its_motors
             unbound = sorted(c for c, o in ops(mid.kept + recorded, key) if o in ("ping", "stop", "estop"))
             assert acked == unbound, (acked, ops(mid.kept + recorded, key))
             # and a genuine tool still commands it, at once
-            pack_file(fw.port)
+            pack_file(fw.port, cfg)
             quiet("arm")
             assert state(fw)[0] == "armed"
     finally:
@@ -222,21 +227,21 @@ def test_a_capture_replayed_after_a_restart_leaves_the_robot_idle_and_its_motors
 
 def test_a_month_old_session_neither_locks_out_estop_nor_is_taken_again(pack_home, monkeypatch):
     key = pack_home
-    cfg = dict(GEOM, id=0, mode="offboard", port=soak.free_port(), telemetry_hz=20)
+    cfg = dict(GEOM, id=0, mode="offboard", preset="paper-sim", port=soak.free_port(), telemetry_hz=20)
     real = time.time_ns
     with soak.FirmwareProcess(cfg, key=key) as fw:
         # a month ago (the robot has run since): the tools' clocks, and so their numbers, were
         # a month behind today's; everything they sent went through a socket in the middle
         mid = Middle(fw.addr)
         try:
-            pack_file(mid.port)
+            pack_file(mid.port, cfg)
             monkeypatch.setattr(time, "time_ns", lambda: real() - MONTH_NS)
             quiet("arm", "start", "stop")
             monkeypatch.setattr(time, "time_ns", real)
         finally:
             mid.close()
         assert state(fw)[0] == "stopped"
-        pack_file(fw.port)
+        pack_file(fw.port, cfg)
         lines = []
         acks = commands.send("estop", out=lines.append)  # today's: raises if unacknowledged
         assert acks[0].result == "ok" and acks[0].ms < commands.ESTOP_WITHIN_MS, lines
@@ -253,7 +258,7 @@ def test_a_month_old_session_neither_locks_out_estop_nor_is_taken_again(pack_hom
 
 def test_many_sender_ids_do_not_crash_the_robot_at_a_100_kb_heap(pack_home):
     key = pack_home
-    cfg = dict(GEOM, id=0, mode="offboard", port=soak.free_port(), telemetry_hz=20)
+    cfg = dict(GEOM, id=0, mode="offboard", preset="paper-sim", port=soak.free_port(), telemetry_hz=20)
     with soak.FirmwareProcess(cfg, key=key, heap="100K") as fw:
         state(fw)
         nonce = fw.tx.bound(fw.rid)  # its boot nonce, from the telemetry answering the ping
@@ -270,7 +275,7 @@ def test_many_sender_ids_do_not_crash_the_robot_at_a_100_kb_heap(pack_home):
         st, wheels, tel = state(fw)
         assert fw.proc.poll() is None and st == "idle", fw.console()
         assert tel["rejected"] == 2 * 241, tel  # every id outside 240..254: 'sender'
-        pack_file(fw.port)
+        pack_file(fw.port, cfg)
         acks = commands.send("estop", out=[].append)
         assert acks[0].result == "ok" and acks[0].ms < commands.ESTOP_WITHIN_MS
         assert "crashed" not in fw.console() and "MemoryError" not in fw.console()
@@ -278,7 +283,7 @@ def test_many_sender_ids_do_not_crash_the_robot_at_a_100_kb_heap(pack_home):
 
 def test_an_old_version_packet_is_refused_with_its_reason(pack_home):
     key = pack_home
-    cfg = dict(GEOM, id=0, mode="offboard", port=soak.free_port(), telemetry_hz=20)
+    cfg = dict(GEOM, id=0, mode="offboard", preset="paper-sim", port=soak.free_port(), telemetry_hz=20)
     with soak.FirmwareProcess(cfg, key=key) as fw:
         # wire v1, as the tools before version 2 sent it (a 12-byte header, a 32-bit number)
         msg = struct.pack("<BBBBBBIH", 0x52, 0x50, 1, wire.COMMAND, wire.HOST_CLI, fw.rid, 7, 3)

@@ -215,6 +215,31 @@ def test_a_robot_that_does_not_answer_is_an_error_naming_it(six, tmp_path):
         "this pack's key? `pack discover`)"], r.stderr
 
 
+def test_start_is_sent_to_no_robot_while_one_runs_a_config_other_than_the_pack_files(six, tmp_path):
+    # issue 18: robot 3 was deployed with the default k1, the pack file now says 0.2
+    from host.fleet import firmware, packfile
+    key, port, fws = six
+    pack(["estop"])
+    pack(["clear-estop"])
+    assert pack(["arm"]).returncode == 0
+    p = tmp_path / "pack.toml"
+    p.write_text(pack_toml(port, ADDR).replace('id = 3\n', 'id = 3\nparams = { k1 = 0.2 }\n'))
+    r = pack(["start", "--pack", str(p)])
+    assert r.returncode == 1, r.stdout + r.stderr
+    got = telemetry(key, port)[3]["digest"]
+    fw = "%d.%d.%d" % firmware.version()
+    assert r.stderr.splitlines()[0] == (
+        "pack: start: robot 3 reports config digest %08x, firmware %s (its deployed config); the pack file %s "
+        "says %08x, firmware %s: run `pack provision --pack %s`, then `pack deploy --robot-id 3` to that robot"
+        % (got, fw, p, packfile.digest(packfile.load(p), 3), fw, p)), r.stderr
+    assert "start: not sent to any robot" in r.stderr
+    assert states(key, port) == ["armed"] * 6  # nothing moves
+    p.write_text(pack_toml(port, ADDR))  # the file the robots were deployed from: started
+    assert pack(["start", "--pack", str(p)]).returncode == 0 and states(key, port) == ["running"] * 6
+    pack(["estop"])
+    pack(["clear-estop"])
+
+
 def test_estop_broadcast_reaches_a_robot_without_an_address(six, tmp_path):
     """On the lab network `broadcast = "192.168.4.255"`; on loopback a datagram to robot 2's own
     address stands in for it: destination 255 (every robot), and robot 2 answers it."""

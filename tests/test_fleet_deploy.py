@@ -159,14 +159,16 @@ def test_deploy_over_socket_then_run_the_firmware_from_the_board(lab, tmp_path):
 
 
 def test_the_self_test_makes_the_robots_controller(lab, tmp_path):
-    # robot 1 runs trim: compiled from source on an 87 KB board the firmware imports, but trim's
+    # robot 1 runs trim: compiled from source on a 90 KB board the firmware imports, but trim's
     # module does not fit; the self-test makes the controller as the app will, so the deploy
     # says so (with the hint) instead of leaving a robot that crashes at boot. As .mpy it fits.
     # (The window is narrow, and moves as the firmware grows: session 5, at CI's checkout path
     # and here, 84 to 90 KB passed; with firmware 0.2, 85 to 90 KB pass, 84 KB fails (the app's
-    # own import; 83 KB, oddly, passes: the heap is not monotone), at 91 KB trim's compile fits.)
+    # own import; 83 KB, oddly, passes: the heap is not monotone), at 91 KB trim's compile fits;
+    # with firmware 0.4 (the config digest, set_trajectory) 87 KB fails now and then in the app's
+    # import, 88 to 93 KB pass: the source board runs at 90 KB.)
     env, port = lab
-    with UnixBoard(board_from(tmp_path, name="src"), heap="87K") as b:
+    with UnixBoard(board_from(tmp_path, name="src"), heap="90K") as b:
         r = pack(["deploy", "--port", b.url, "--robot-id", "1", "--resume"], env)
     assert r.returncode == 1
     assert "firmware %d.%d.%d" % firmware.version() in r.stdout  # app.py itself imported

@@ -108,7 +108,7 @@ def lan(tmp_path_factory):
     port = soak.free_port()
     (home.home() / "pack.toml").write_text(  # no addresses: found by name
         "[pack]\nport = %d\n" % port + "".join("[[robot]]\nid = %d\n" % i + (  # 4: deployed otherwise
-            "bind = \"%s\"\n" % ADDR[i] if i != 4 else "") for i in range(6)))
+            "params = { k1 = 0.2 }\n" if i == 4 else "") for i in range(6)))
     fws, resp = [], None
     try:
         fws = [soak.FirmwareProcess({"id": i, "port": port, "bind": ADDR[i]}, key=key)
@@ -142,8 +142,8 @@ def test_discover_lists_the_robots_and_the_relay_and_keeps_them(lan):
         assert row[4] == "ms" and row[5] == "idle" and row[6] == "%d.%d.%d" % firmware.version() and int(row[7]) > 10000
         assert row[-4] == "ms" and row[-3] == "mDNS"
         assert float(row[8]) < 500.0, row  # answered with the ack, not at the next period
-        # its config digest, against the pack file's: robot 4 runs bind = ADDR[4], which the
-        # pack file does not give it
+        # its config digest, against the pack file's: the pack file gives robot 4 a k1 it was
+        # not deployed with
         want = packfile.digest(packfile.load(home.home() / "pack.toml"), i)
         assert (int(row[-2], 16) == want) == (i != 4), (row, "%08x" % want)
         assert row[-1] == ("DIFFERS" if i == 4 else "ok"), row

@@ -120,6 +120,9 @@ def test_onboard_the_relay_sends_each_robot_the_trajectory_once_all_run_and_move
     s = r.status()
     assert s["trajectory"] == {"t0": 20.0, "end_s": 4.0, "t_s": 2.5}
     assert "trajectory 2.5 of 4.0 s" in rl.status_line(s)
+    from host.relay.status import Reporter
+    short = Reporter(clock=lambda: 0.0).short_line(s)
+    assert " | traj 2.5/4.0s | " in short and len(short) <= 120, short
     assert not [c for c in _sent(cap, 6001) if c[0] == "set_trajectory"]
     assert len([c for c in _sent(cap, 6002) if c[0] == "set_trajectory"]) == 1
     # a robot that answers invalid three times stops the pack, saying so

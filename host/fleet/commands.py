@@ -4,7 +4,8 @@ pack key, to every known robot at once (or the --robot ones), acknowledged and r
 estop goes to each robot's address, and to the pack's broadcast address if the pack file has one
 (`broadcast = "192.168.4.255"`), resent every 10 ms to the robots that have not answered, and
 reports which acknowledged within 100 ms. A robot that never answers is an error: make sure it
-is stopped by hand.
+is stopped by hand. start first pings every robot and is sent to none if one reports a config
+digest (or firmware) other than the pack file's (the line says both and what to do).
 """
 from host.fleet import home, known, oplog
 from host.fleet.errors import FleetError
@@ -42,6 +43,11 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     if broadcast:
         targets.update((rid, None) for rid in missing)  # they may answer the broadcast
     with Link(key, bind) as ln:
+        if name == "start":  # nothing moves while a robot runs a config other than the pack file's
+            differs = config_differs(ln, pack, robots)
+            if differs:
+                raise FleetError(differs + ["start: not sent to any robot"],
+                                 hint="`pack discover` shows each robot's config digest")
         acks = ln.command(targets, getattr(wire, op_name), deadline_s=deadline_s or deadline,
                           resend_s=resend_s, broadcast=broadcast)
         refusing = [rid for rid in acks if acks[rid].result not in (None, "ok")]
@@ -113,6 +119,23 @@ def send(name, pack_path=None, only=None, deadline_s=None, bind=("", 0), out=pri
     if reasons:
         raise FleetError(reasons)
     return acks
+
+
+def config_differs(ln, pack, robots):
+    """Ping the robots {id: address} and compare each one's config digest and firmware version
+    (its telemetry's) with the pack file's (host.fleet.packfile.digest) -> the lines refusing
+    those that differ. A robot that does not answer is not judged here (the command says so)."""
+    from host.fleet import firmware, packfile  # noqa: PLC0415
+    acks = ln.command(robots, wire.PING, deadline_s=0.5, resend_s=0.1)
+    tel = ln.telemetry([r for r in acks if acks[r].result], 0.3)
+    fw = firmware.version()
+    out = []
+    for rid in sorted(tel):
+        x = tel[rid][1]
+        why = packfile.config_mismatch(rid, (x["digest"], x["fw"]), (packfile.digest(pack, rid), fw), pack.path)
+        if why:
+            out.append(why)
+    return out
 
 
 def add_command(p):

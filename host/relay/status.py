@@ -93,6 +93,9 @@ class Reporter:
                  "tilt " + ("-" if s.get("tilt_deg") is None else "%.1f deg" % s["tilt_deg"]),
                  "running %d/%d" % (running, len(robots)),
                  "mocap %.0f Hz" % s["mocap_hz"]]
+        tr = s.get("trajectory")  # a desired pose trajectory: how far it is (relay.start_trajectory)
+        if tr:
+            parts.insert(2, "traj waits" if tr["t_s"] is None else "traj %.1f/%.1fs" % (tr["t_s"], tr["end_s"]))
         worst = None
         for r in robots:
             age = r.get("telemetry_age_s")
