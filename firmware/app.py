@@ -29,8 +29,8 @@ except ImportError:
     def const(x):
         return x
 
-FW = (0, 3, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with
-# telemetry; 0.3: wire v2, a boot nonce, packets bound to it)
+FW = (0, 4, 0)  # firmware version in telemetry (0.2: a ping and a refusal are answered with
+# telemetry; 0.3: wire v2, a boot nonce, packets bound to it; 0.4: wire v3, the config digest)
 IDLE, ARMED, RUNNING, STOPPED, ESTOP, FAULT = range(6)  # wire.STATE_NAMES
 OK, REFUSED, INVALID, ERROR = range(4)  # wire.RESULT_NAMES
 _DRAIN = const(16)  # most datagrams handled per iteration, so a flood cannot starve the loop
@@ -70,6 +70,9 @@ class Robot:
         self.peer_nonce = bytearray(8)  # ... and that sender's nonce: its telemetry carries it
         self.last_ack = 0
         self.loop_us = 0
+        self.digest = cfg.get("digest") or 0  # of the deployed config (main.py: fwconfig.digest)
+        self.traj = None  # the trajectory set_trajectory gave (shared_algo.trajectory), or None
+        self.parts = None  # a set_trajectory under way: [total, t0, waypoints so far]
         self.told = 0  # set_goal explained once
         self.bad_steps = 0  # setpoints the controller answered with nan/inf or an exception
         self.old_wire = 0  # packets of another wire version (said once)
@@ -260,13 +263,25 @@ class Robot:
             if self.state == RUNNING:
                 return REFUSED  # stop first: a new controller starts from scratch
             try:
-                self.ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+                ctrl = make_controller(CONTROLLER_IDS[arg], self.id, self.params)
+                if self.traj is not None:  # the trajectory stays: the new one follows it too
+                    ctrl.set_trajectory(self.traj)
+                self.ctrl = ctrl
             except Exception as e:  # noqa: BLE001  (compiling its module...): the old one stays
                 gc.collect()
                 self.say("set_controller %s: %s" % (CONTROLLER_IDS[arg], "out of heap loading it (deploy "
                          "with --mpy)" if isinstance(e, MemoryError) else repr(e)))
                 return ERROR
             return OK
+        if op == wire.SET_TRAJECTORY:
+            try:
+                import fwtraj  # only a robot given a trajectory loads it (docs/HEAP.md)
+                return fwtraj.take(self, arg)
+            except MemoryError:
+                self.parts = None
+                gc.collect()
+                self.say("set_trajectory: out of heap (deploy with --mpy)")
+                return ERROR
         if op == wire.SET_GOAL:
             # The robot cannot place a world-frame goal: it knows no absolute position, only
             # what its measurement gives (goal minus load centre), which the relay computes.
@@ -298,7 +313,7 @@ class Robot:
             dest, self.state, self.mode, self.wheels,
             self.ctrl.delta if self.ctrl is not None and self.state == RUNNING else 0, rx.rx_ok, rx.rx_bad,
             rx.missed if rx.missed > 0 else 0, self.last_ack, FW, self.free_heap(),
-            self.loop_us, rx.newest(dest), to=to), addr)
+            self.loop_us, rx.newest(dest), self.digest, to=to), addr)
 
     def take(self, pkt):
         """handle() one datagram; out of heap outside the decoder (which counts its own), the

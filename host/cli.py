@@ -354,6 +354,13 @@ def do_hil(args):
         summary["final_tilt_deg"], summary["goal_error_m"]))
     for line in explain_all(summary["failures"]):
         print("  why: " + line)
+    if summary.get("trajectory_rms_orientation_error_deg") is not None:  # a [[trajectory]], followed on the robots
+        print("  trajectory (%s): orientation error RMS %.2f, max %.2f deg; yaw error RMS %.2f deg; height error "
+              "RMS %.1f, max %.1f mm" % (
+                  "each robot follows it on board" if summary["mode"] == "onboard" else "the host's controllers",
+                  summary["trajectory_rms_orientation_error_deg"], summary["trajectory_max_orientation_error_deg"],
+                  summary["trajectory_rms_yaw_error_deg"], 1000 * summary["trajectory_rms_height_error_m"],
+                  1000 * summary["trajectory_max_height_error_m"]))
     if summary["clock"] == "realtime":
         print("  real time: %.2f s wall for %.2f s simulated at %g Hz; %d late ticks, worst lag %.1f ms; "
               "telemetry %g Hz" % (summary["wall_s"], summary["horizon_s"], summary["rate_hz"],
@@ -461,6 +468,12 @@ def do_relay(args):
     except OSError as e:
         sock.close()
         raise PackError("cannot resolve a robot address: %s" % e) from None
+    silent = []
+    if cfg.digests:  # each robot's deployed config against the pack file, before anything moves
+        bad, silent = r.check_robots()
+        if bad:
+            sock.close()
+            raise PackError("; ".join(bad))
     if rec is not None:
         rec.attach(r)
     try:
@@ -480,6 +493,10 @@ def do_relay(args):
     print("relay: %s (%s): %s mode, %s controller, %d robots, mocap %s, telemetry on UDP %d, key id %s"
           % (cfg.path, getattr(cfg, "kind", "relay config"), cfg.mode, cfg.controller, len(r.links),
              cfg.source, port, key_id(key)))
+    if silent:
+        print("relay: robot%s %s did not answer yet: %s deployed config is checked when %s telemetry comes"
+              % ("" if len(silent) == 1 else "s", " ".join(map(str, silent)),
+                 *(("its", "its") if len(silent) == 1 else ("their", "their"))))
     import signal
     asked = []  # the signal that asked the relay to end
 

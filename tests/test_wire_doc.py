@@ -152,7 +152,7 @@ def assemble(kind, sender, dest, to, frm, seq, payload):
     L = len(payload)
     rows = fields(layout("Packet"), L=L)
     buf = bytearray(48 + L)
-    vals = {"magic": b"RP", "version": 2, "type": kind, "sender": sender, "dest": dest, "to": to,
+    vals = {"magic": b"RP", "version": 3, "type": kind, "sender": sender, "dest": dest, "to": to,
             "from": frm, "seq": seq, "L": L}
     for o, size, typ, f in rows:
         n = header_name(f)
@@ -177,7 +177,7 @@ def payload_from_table(rows, vals, **var):
 
 def check_header(pkt, kind, sender, dest, to, frm, seq, L):
     h = {header_name(f): (o, s, t) for o, s, t, f in fields(layout("Packet"), L=L)}
-    want = {"magic": b"RP", "version": 2, "type": kind, "sender": sender, "dest": dest, "to": to,
+    want = {"magic": b"RP", "version": 3, "type": kind, "sender": sender, "dest": dest, "to": to,
             "from": frm, "seq": seq, "L": L}
     assert len(pkt) == 48 + L
     for n, v in want.items():
@@ -290,6 +290,10 @@ COMMANDS = [  # (op name, the argument as the Sender takes it, its fields by the
     ("set_gains", {"k1": 0.125, "v_max": 0.0625, "z_tol": 0.015625},
      {"count": 3, "gain[0]": "k1", "value[0]": 0.125, "gain[1]": "v_max", "value[1]": 0.0625,
       "gain[2]": "z_tol", "value[2]": 0.015625}),
+    ("set_trajectory", (1, 3, 2.5, [(0.5, 1.0, 2.0, 0.25, 0.125, 1.5, -0.5), (1.5, 1.25, 2.0, 0.1875, 0.0, 0.0, 0.25)]),
+     {"_count": 2, "first": 1, "total": 3, "t0": 2.5,
+      "t[0]": 0.5, "x[0]": 1.0, "y[0]": 2.0, "z[0]": 0.25, "tilt[0]": 0.125, "tilt_dir[0]": 1.5, "yaw[0]": -0.5,
+      "t[1]": 1.5, "x[1]": 1.25, "y[1]": 2.0, "z[1]": 0.1875, "tilt[1]": 0.0, "tilt_dir[1]": 0.0, "yaw[1]": 0.25}),
 ]
 
 
@@ -299,10 +303,12 @@ def test_command_field_by_field(op, arg, args):
     number, length = op_numbers()[op]
     gid = gain_ids()
     assert gid == {"k1": 0, "k2": 1, "k3": 2, "v_max": 3, "node_z": 4, "z_tol": 5}
-    L = value(length, count=args.get("count", 0))
+    count = args.get("count", args.get("_count", 0))  # _count: a count no field holds (L says it)
+    args = {k: v for k, v in args.items() if not k.startswith("_")}
+    L = value(length, count=count)
     # cmd_id and op, then the argument's fields (the Arguments table): every byte of the payload
     head = [f for f in fields(layout("3 COMMAND"), L=L) if f[2]]
-    argf = fields(layout("3 COMMAND", op), count=args.get("count", 0)) if args else []
+    argf = fields(layout("3 COMMAND", op), count=count) if args else []
     contiguous(sorted(head + argf), 32, 32 + L)
     assert sorted(arg_name(f) for _o, _s, _t, f in argf) == sorted(args)
     want = {"cmd_id": 4660, "op": number}
@@ -328,10 +334,10 @@ def test_command_field_by_field(op, arg, args):
 TELEMETRY = {"state": 2, "mode": 1, "wheel[0]": f32(1.5), "wheel[1]": f32(-2.25), "wheel[2]": f32(3.0),
              "toggle": -1, "packets received": 100001, "packets rejected": 7, "packets missed": 3,
              "last": 4660, "fw_major": 0, "fw_minor": 3, "fw_patch": 9, "free": 54321,
-             "loop": 1234, "seen": (1 << 40) + 12345}
+             "loop": 1234, "seen": (1 << 40) + 12345, "digest": 0xC0FFEE42}
 TELEMETRY_NAMES = {"state": "state", "mode": "mode", "toggle": "toggle", "packets received": "rx",
                    "packets rejected": "rejected", "packets missed": "missed", "last": "last_ack",
-                   "free": "free_heap", "loop": "loop_us", "seen": "seen"}
+                   "free": "free_heap", "loop": "loop_us", "seen": "seen", "digest": "digest"}
 
 
 def telemetry_key(field):
@@ -344,10 +350,10 @@ def telemetry_key(field):
 
 def test_telemetry_field_by_field():
     kind, length = lengths()["TELEMETRY"]
-    assert length == "48"
+    assert length == "52"
     rows = layout("4 TELEMETRY")
     flds = fields(rows)
-    contiguous(flds, 32, 80)
+    contiguous(flds, 32, 84)
     keys = [telemetry_key(f) for _o, _s, _t, f in flds]
     assert sorted(keys) == sorted(TELEMETRY), keys  # every field, once
     tx, rx = robot_to_host()
@@ -355,9 +361,9 @@ def test_telemetry_field_by_field():
     pkt = bytes(tx.telemetry(wire.HOST, v["state"], v["mode"], (v["wheel[0]"], v["wheel[1]"], v["wheel[2]"]),
                              v["toggle"], v["packets received"], v["packets rejected"], v["packets missed"],
                              v["last"], (v["fw_major"], v["fw_minor"], v["fw_patch"]), v["free"], v["loop"],
-                             v["seen"], seq=12, to=HOST_NONCE))
-    check_header(pkt, kind, 3, wire.HOST, HOST_NONCE, ROBOT_NONCE, 12, 48)
-    buf = bytearray(80)
+                             v["seen"], v["digest"], seq=12, to=HOST_NONCE))
+    check_header(pkt, kind, 3, wire.HOST, HOST_NONCE, ROBOT_NONCE, 12, 52)
+    buf = bytearray(84)
     for (o, size, typ, f), key in zip(flds, keys):
         assert read(pkt, o, size, typ) == v[key], (f, o, read(pkt, o, size, typ), v[key])
         write(buf, o, size, typ, v[key])
