@@ -19,7 +19,7 @@ xy = [0.0, 0.0]
 yaw_deg = 0.0
 [[trajectory]]
 t_s = 4.0
-xy = [0.5, 0.0]
+xy = [0.1, 0.0]
 height_m = 0.19334
 tilt_deg = 8.0
 tilt_dir_deg = 90.0
@@ -45,7 +45,7 @@ def test_the_pack_file_takes_a_trajectory_checked_as_a_scenarios_naming_the_wayp
     rel = TRAJ.replace("[[trajectory]]", "[[relay.trajectory]]")
     cfg = packconfig.load(pack_file(tmp_path, rel))
     assert [r[:4] for r in cfg.trajectory] == [(1.0, 0.0, 0.0, cfg.controller_params()["node_z"]),
-                                               (4.0, 0.5, 0.0, 0.19334)]
+                                               (4.0, 0.1, 0.0, 0.19334)]
     # the same waypoints as the scenario loader makes of them
     sc = scenario.parse(tomllib.loads('name = "x"\npreset = "paper-sim"\n[start]\ncentre = [0.0, 0.0]\n' + TRAJ),
                         "x.toml")
@@ -54,6 +54,7 @@ def test_the_pack_file_takes_a_trajectory_checked_as_a_scenarios_naming_the_wayp
         (rel.replace("height_m = 0.19334", "height_m = 0.28"),
          r"lab.toml: relay.trajectory\[1\]: cannot be reached: node 1 at 0.301 m is out of the rods' reach"),
         (rel.replace("t_s = 4.0", "t_s = 0.5"), r"lab.toml: relay.trajectory\[1\]: t 0.5 s is not after"),
+        (rel.replace("t_s = 4.0", "t_s = 1.5"), r"lab.toml: relay.trajectory\[1\]: too fast: .* more than 80 % of v_max"),
         (rel.replace("xy = [0.0, 0.0]\n", ""), r"lab.toml: relay.trajectory\[0\].xy: missing: the relay does not know"),
         (rel.replace("tilt_deg = 8.0", "tilt_deg = \"8\""), r"lab.toml: relay.trajectory\[1\].tilt_deg"),
         (rel.replace("tilt_deg = 8.0", "tilt_deg = 50.0"), r"relay.trajectory\[1\]: tilt 50.0 deg is outside \[0, 45\]"),
@@ -110,7 +111,7 @@ def test_onboard_the_relay_sends_each_robot_the_trajectory_once_all_run_and_move
     r.links[0].next_due = None
     r.on_snapshot(snapshot(ax, ay, hd, nodes, t=22.5))  # 2.5 s in: half way from 1 s to 4 s
     (m,) = [x for x in _sent(cap, 6000) if x[0] == "measurement"]
-    assert m[1] == 22.5 and m[2] == pytest.approx(0.25 - cx, abs=1e-6)  # the desired centre, 0.25 m
+    assert m[1] == 22.5 and m[2] == pytest.approx(0.05 - cx, abs=1e-6)  # the desired centre, 0.05 m
     # an ack ok takes the packet off; one unanswered is sent again (with the status)
     cmd = next(iter(r.links[1].traj_pending))
     r.on_datagram(bytes(r._boots[1].ack(wire.HOST, cmd, 0, to=r.tx.nonce)))

@@ -197,8 +197,8 @@ def _trajectory_section(cfg, value, path):
     tilt_dir_deg, yaw_deg; a field left out keeps the waypoint before's) -> waypoint rows. The
     relay does not know where the load starts, so the first waypoint gives xy and yaw_deg; its
     height defaults to the controller's node_z. Each waypoint is checked as a robot checks it
-    (shared_algo.trajectory.rows_problem: times, tilt, the rods' reach on the way too), the bad
-    one named; at most wire.MAX_WAYPOINTS (what set_trajectory carries)."""
+    (shared_algo.trajectory.rows_problem: times, tilt, the rods' reach on the way too) and as a
+    scenario's pace (sim_harness.pace: the robots' speed limit), the bad one named; at most wire.MAX_WAYPOINTS (what set_trajectory carries)."""
     import re  # noqa: PLC0415
     from shared_algo import trajectory, wire  # noqa: PLC0415
     from sim_harness.scenario import ScenarioError, _trajectory  # noqa: PLC0415
@@ -230,6 +230,12 @@ def _trajectory_section(cfg, value, path):
     if why is not None:  # "waypoint 2: ..." as the file names it: trajectory[2]
         why = re.sub(r"^waypoints? (\d+)(?: -> (\d+))?", lambda m: "trajectory[%s]" % m.group(1) + (
             " -> trajectory[%s]" % m.group(2) if m.group(2) else ""), why)
+        raise PackConfigError("%s: %s" % (path, why))
+    from sim_harness.pace import pace_problem  # noqa: PLC0415
+    traj = trajectory.Trajectory(rows)  # and one the robots can follow in time, as a scenario's
+    why = pace_problem(traj, g["circumradius_m"], g["joint_z_m"], g["rod_m"], cfg.controller_params()["v_max"],
+                       traj.yaw_rate_max)
+    if why is not None:
         raise PackConfigError("%s: %s" % (path, why))
     return rows
 
