@@ -143,6 +143,20 @@ def case_other_mode(home, capsys):
     says("robot 4 runs mode 'offboard'", str(e.value))
 
 
+def case_trajectory_unreachable(home, capsys):
+    """LAB.md's own [[relay.trajectory]] block loads; raised past the rods' reach it is refused."""
+    from host.relay import packconfig
+    block = [b for lang, b in FENCES if lang == "toml" and b.lstrip().startswith("[[relay.trajectory]]")]
+    assert len(block) == 1, "docs/LAB.md's [[relay.trajectory]] example"
+    p = home / "lab.toml"
+    p.write_text(PACK % robots() + block[0])
+    assert [w[0] for w in packconfig.load(p).trajectory] == [1.0, 4.0]
+    p.write_text(PACK % robots() + block[0].replace("height_m = 0.19334", "height_m = 0.28"))
+    with pytest.raises(packconfig.PackConfigError) as e:
+        packconfig.load(p)
+    says("lab.toml: relay.trajectory[1]: cannot be reached", str(e.value).replace(str(home) + "/", ""))
+
+
 RELAY_TOML = '[pack]\npreset = "lab"\n[load]\ncorners = ["a", "b", "c"]\n' + "".join(
     '[[robots]]\nid = %d\nbody = "robot%d"\naddress = "127.0.0.1"\nport = %d\n' % (i, i, 47810 + i) for i in range(6))
 
@@ -377,6 +391,7 @@ CASES = {  # the start of a quote in LAB.md -> the case that checks it
     "WARNING: relay stalled": case_stall,
     "pack: mocap: motive.pcapng ends early": case_capture_cut_or_without_version,
     "... holds no NAT_SERVERINFO": case_capture_cut_or_without_version,
+    "lab.toml: relay.trajectory[1]: cannot be reached": case_trajectory_unreachable,
 }
 NOT_CHECKED = {  # the start of a quote -> why this test does not make it happen (and what does)
     "MemoryError": "a deploy of trim from source onto a small heap: tests/test_fleet_deploy.py (slow here)",
@@ -387,6 +402,10 @@ NOT_CHECKED = {  # the start of a quote -> why this test does not make it happen
     "WARNING: mocap: refused": "datagrams from other addresses than the server's: tests/test_natnet_hardening.py",
     "rehearse: every agent stopped": "the closed-loop rehearsal: tests/test_rehearsal.py",
     "rehearse: robot 3 console": "the closed-loop rehearsal: tests/test_rehearsal.py",
+    "STOPPED: robot 4 reports config digest": "a robot whose deployed config differs, heard after the start: "
+                                              "tests/test_config_digest.py",
+    "STOPPED: robot 2 answered set_trajectory invalid": "a robot refusing the trajectory three times: "
+                                                        "tests/test_relay_trajectory.py",
 }
 WORDS = {"refused", "STOPPED: ...", "WARNING: ..."}  # quoted as a word or a prefix, not as a message
 
