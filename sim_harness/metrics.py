@@ -67,6 +67,8 @@ class Metrics:
         self._window = collections.deque(maxlen=max(1, int(round(self.stall_window_s * sc.rate_hz))) + 1)
         self.carry_max_tilt_deg = 0.0  # largest tilt once levelled [deg]
         self.fault = None  # (failure, note): what ended the run early (runner: a controller fault)
+        self.ground = None  # finish(): a world's own figures of its robots' ground (MuJoCo) ...
+        self.world_physical = None  # ... and its tipped / slid verdicts
         self.residual_bound_m = RESIDUAL_BOUND_M
         # rod forces, tipping and sliding (sim_harness.worlds.statics), at about STATICS_HZ
         body = sc.body_params() if hasattr(sc, "body_params") else None
@@ -187,6 +189,9 @@ class Metrics:
         self.node_height_error_m = max(abs(z - self.node_z) for z in pack.nz)
         self.flips = sum(getattr(k, "flips", 0) for k in controllers)
         self.blocked_moves = pack.blocked_steps
+        # a world that watches its robots' ground itself (MuJoCo): its verdicts and figures
+        self.ground = pack.ground_summary() if hasattr(pack, "ground_summary") else None
+        self.world_physical = pack.physical_failures() if self.ground is not None else None
 
     @property
     def settle_s(self):
@@ -219,8 +224,17 @@ class Metrics:
         return out
 
     def physical_failures(self):
-        """"tipped" and/or "slid" when a robot's margin went negative (sim_harness.worlds.statics).
+        """"tipped" and/or "slid": in the kinematic world when a robot's margin went negative
+        (sim_harness.worlds.statics); in a world that shows its robots lose their ground
+        (MuJoCo: a wheel off the floor, a robot pushed off its commanded place), what that world
+        showed (the statics' verdict on its postures is statics_physical_failures()).
         Reported beside failures(), not in it: success keeps its kinematic meaning."""
+        if self.world_physical is not None:
+            return list(self.world_physical)
+        return self.statics_physical_failures()
+
+    def statics_physical_failures(self):
+        """"tipped" and/or "slid" when the statics put a robot's margin below 0."""
         return self.rods.failures() if self.rods is not None else []
 
     def summary(self):
@@ -254,6 +268,8 @@ class Metrics:
             **(self.rods.summary() if self.rods is not None else {}),
             **(self.tracking.summary() if self.tracking is not None else {}),
             "physical_failures": self.physical_failures(),
+            **({} if self.ground is None else
+               dict(self.ground, statics_physical_failures=self.statics_physical_failures())),
         }
 
 

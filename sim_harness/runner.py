@@ -171,7 +171,8 @@ def run(sc, controller=None, record=True, horizon_s=None, seed=None, start=None,
     pack = start.pack
     if world == "mujoco":
         from sim_harness.worlds.mujoco_model import MujocoWorld
-        pack = MujocoWorld(sc.geometry, sc.body_params(), pack, 1.0 / sc.rate_hz)
+        pack = MujocoWorld(sc.geometry, sc.body_params(), pack, 1.0 / sc.rate_hz,
+                           headings=start.headings)
     elif world != "kinematic":
         raise ValueError("world: %r (known: %s)" % (world, ", ".join(WORLDS)))
     headings = start.headings

@@ -30,7 +30,24 @@ def test_the_model_is_written_in_the_assembled_pose():
     np.testing.assert_allclose(mn, n, atol=1e-12)
     assert p.anchor_error_m() < 1e-9
     assert p.model.opt.timestep == 0.001
-    assert p.model.nq == 6 * 2 + 6 * 4 + 7 and p.model.neq == 6
+    # per robot: its drive's pad on two slides and the robot free on it (7); a ball joint per
+    # rod (4); the load free (7)
+    assert p.model.nq == 6 * (2 + 7) + 6 * 4 + 7 and p.model.neq == 6
+    # every robot stands on its three wheels, level
+    mujoco.mj_forward(p.model, p.data)
+    assert p.data.ncon == 18
+    assert p.robot_tilts_deg().max() < 1e-9
+
+
+def test_the_robots_stand_on_their_wheels_at_rest():
+    g = geometry("lab")
+    a, n = cspace.unpack(cspace.nominal_configuration(g))
+    p = settled("lab", a, n, bodies.bodies("lab"))
+    assert p.data.ncon == 18  # three wheels each on the floor
+    lift = p.wheel_lifts_m()
+    assert (lift < 0.0).all() and (lift > -1e-4).all()  # pressed in by micrometres, not lifted
+    assert p.robot_tilts_deg().max() < 0.05
+    assert np.abs(p.wheel_slips_m()).max() < 1e-5
 
 
 @pytest.mark.parametrize("preset", ["lab", "paper-sim"])
@@ -38,8 +55,10 @@ def test_rod_forces_at_rest_agree_with_the_statics_within_1_percent(preset):
     # 10 random assembled postures per preset (20 in all), a 1.3 kg load off its centroid and
     # 0.2 kg rods (their weight in both worlds); drives strong enough to hold every robot (the
     # preset's 3 N would let paper-sim's robots slide: see the next test)
+    # (and robots that stand: a floor that grips, mu 3, and 3 kg robots; with 0.5 paper-sim's
+    # wheels would slip, and with 1 kg one lab robot's tipping margin is -0.07 N m)
     body = bodies.bodies(preset, dict(load_mass_kg=1.3, rod_mass_kg=0.2, drive_force_n=50.0,
-                                      load_com_m=(0.02, -0.01, 0.01)))
+                                      mu=3.0, robot_mass_kg=3.0, load_com_m=(0.02, -0.01, 0.01)))
     g = geometry(preset)
     for seed in range(10):
         pack = random_start(preset, seed).pack
@@ -86,6 +105,47 @@ def test_a_robot_the_statics_says_slides_loses_its_ground_in_mujoco():
     assert np.linalg.norm(p.posture()[0] - a, axis=1).max() < 1e-3
 
 
+def _heavy_start():
+    import random
+    from sim_harness import scenario
+    from sim_harness.placement import start_configuration
+    sc = scenario.load("lab-heavy-load")
+    st = start_configuration(sc, random.Random(sc.seed))
+    return sc, agents_of(st.pack), nodes_of(st.pack), st.headings
+
+
+@pytest.mark.parametrize("load_kg,mu,drive_n,predicted,tips,slips,yields", [
+    (2.5, 0.5, 3.0, ["tipped", "slid"], True, None, True),   # the scenario: the drive gives way
+    (2.5, 3.0, 100.0, ["tipped"], True, None, False),       # a strong drive on a gripping floor
+    (1.2, 0.15, 100.0, ["slid"], False, True, False),       # a strong drive on a slippery floor
+    (1.5, 0.5, 3.0, [], False, False, False),               # every margin safe
+])
+def test_mujoco_shows_the_robot_tip_or_slip_the_statics_predicts(load_kg, mu, drive_n, predicted,
+                                                                 tips, slips, yields):
+    # lab-heavy-load's lowered, tilted start, held for 0.5 s by the robots: the statics' verdict
+    # on that posture, and what MuJoCo's contacts do with it: a robot tilting past 5 deg (a
+    # wheel centimetres up), its wheels slipping on the floor (friction beaten), its drive's
+    # pad pushed back (the drive beaten). (A robot that falls over moves its centre over its
+    # pad by its fall, centimetres: no slip figure for it, slips None.)
+    sc, a, n, headings = _heavy_start()
+    body = dict(sc.body_params(), load_mass_kg=load_kg, mu=mu, drive_force_n=drive_n)
+    assert statics.solve(a, n, sc.geometry, body).failures() == predicted
+    p = mujoco_model.MujocoPack(sc.geometry, body, a, n, headings)
+    p.wheel_slips_m()  # from here
+    tilt = 0.0
+    for _ in range(10):
+        p.step(50)
+        tilt = max(tilt, p.robot_tilts_deg().max())
+    slip = np.hypot(*p.wheel_slips_m().T).max()
+    pushed = max(np.hypot(*(p.data.xpos[b][:2] - a[i])) for i, b in enumerate(p.pad_ids))
+    assert (tilt > mujoco_model.TIP_TILT_DEG) == tips, tilt
+    assert (p.wheel_lifts_m().max() > 0.01) == tips
+    assert slips is None or (slip > 0.01) == slips, slip
+    assert (pushed > 0.01) == yields, pushed
+    if not (tips or slips or yields):
+        assert tilt < 0.5 and slip < 1e-3 and pushed < 3e-3
+
+
 # ---- the MuJoCo world in the closed loop (runner.run(world="mujoco")) ------------------------
 
 def _trace_gap(a, b):
@@ -107,6 +167,9 @@ def test_the_same_controllers_balance_the_load_in_mujoco_as_in_the_kinematic_wor
     assert _trace_gap(kin, phys) < 0.005
     # MuJoCo's rods are soft: residuals of micrometres, allowed up to 0.1 mm in that world
     assert 1e-9 < m["max_residual_m"] < mujoco_model.RESIDUAL_BOUND_M
+    # MuJoCo's robots keep their ground by its contacts, not only by the statics' say
+    assert m["statics_physical_failures"] == [] and m["robot_max_tilt_deg"] < 0.5
+    assert m["wheel_slip_max_m"] < 0.001 and m["ground_lost_window_max_m"] < mujoco_model.SLIDE_M / 2
 
 
 def test_an_unknown_world_is_refused_by_name():

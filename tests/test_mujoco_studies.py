@@ -35,7 +35,9 @@ def test_a_montecarlo_study_runs_the_same_trials_in_both_worlds():
     assert rk["world"] == "kinematic" and rm["world"] == "mujoco"
     assert len(kin) == len(phys) == 4
     for k, m in zip(kin, phys):
-        assert set(k) == set(m)  # the same record
+        # the same record, and MuJoCo's own figures of its robots' ground and rod forces
+        assert set(k) < set(m) and {"physical_failures", "statics_physical_failures",
+                                    "robot_max_tilt_deg"} <= set(m)
         for f in SAME_START:
             assert k[f] == m[f]
         # the same start posture: the same tilt and the same rod forces at t = 0 (the largest)
@@ -141,13 +143,13 @@ def test_the_toggle_rule_loses_obstacle_course_to_drive_lag_in_the_kinematic_wor
     assert trim["max_tilt_deg"] < 10.5
 
 
-def test_obstacle_course_in_mujoco_with_stiff_strong_drives_follows_the_kinematic_run(monkeypatch):
+def test_obstacle_course_in_mujoco_with_stiff_strong_drives_follows_the_kinematic_run():
     # the soft rods, the load's inertia and the 1 ms physics are not what loses the load: with a
-    # 1 ms servo and 100 N drives the MuJoCo run reaches the goal as the kinematic one does
-    monkeypatch.setattr(mujoco_model, "SERVO_KP", 2e5)
-    monkeypatch.setattr(mujoco_model, "SERVO_KV", 1000.0)
+    # 2 ms servo, 100 N drives, a floor that grips them (mu 20) and a wheel base wide enough
+    # that such a drive's accelerations (50 m/s^2) do not tip the robots (1 m) the MuJoCo run
+    # reaches the goal as the kinematic one does
     sc = scenario.load("obstacle-course")
-    sc.bodies = dict(sc.bodies or {}, drive_force_n=100.0)
+    sc.bodies = dict(sc.bodies or {}, drive_force_n=100.0, drive_tau_s=0.002, mu=20.0, wheel_base_m=1.0)
     k = runner.run(sc, record=False).metrics.summary()
     m = runner.run(sc, record=False, world="mujoco").metrics.summary()
     assert k["success"] and m["success"]
@@ -189,25 +191,32 @@ def _heavy(mass_kg=None):
     if mass_kg is not None:
         sc.bodies = dict(sc.bodies, load_mass_kg=mass_kg)
     kin = runner.run(sc, record=False).metrics.summary()
-    seen = {}
-    phys = runner.run(sc, record=False, world="mujoco", on_tick=lambda t, p: seen.update(pack=p))
-    return kin, phys.metrics.summary(), seen["pack"].ground_lost_m
+    phys = runner.run(sc, record=False, world="mujoco").metrics.summary()
+    return kin, phys
 
 
-def test_the_statics_predicts_the_slide_and_mujoco_shows_the_robot_losing_its_ground():
-    kin, phys, lost = _heavy()
+def test_the_statics_predicts_the_tip_and_slide_and_mujoco_shows_the_robot_losing_its_ground():
+    kin, phys = _heavy()
     assert scenario.load("lab-heavy-load").body_params()["load_mass_kg"] == 2.5
     # the kinematic world levels the load, and its statics says a rod's push beats a drive
-    assert kin["success"] and "slid" in kin["physical_failures"] and kin["first_slide_s"] == 0.0
-    assert kin["min_slide_margin_n"] < -0.9
-    # MuJoCo: that robot is pushed off its place (metres, not the servo lag's millimetres) and
-    # the load falls
+    assert kin["success"] and kin["physical_failures"] == ["tipped", "slid"]
+    assert kin["first_slide_s"] == kin["first_tip_s"] == 0.0 and kin["min_slide_margin_n"] < -0.9
+    # MuJoCo, by its contacts: a robot turns over on its wheels (tilt past 5 deg, a wheel
+    # centimetres up) and is pushed off its place within the first 0.2 s; the load falls
+    assert phys["physical_failures"] == ["tipped", "slid"]
+    assert phys["mujoco_first_tip_s"] < 0.2 and phys["mujoco_first_slide_s"] < 0.2
+    assert phys["robot_max_tilt_deg"] > 45.0 and phys["wheel_lift_max_m"] > 0.02
+    assert phys["ground_lost_m"] > 0.1
     assert not phys["success"] and "load_would_fall" in phys["failures"]
-    assert lost > 0.1
+    # and the statics, asked about MuJoCo's postures, agrees
+    assert phys["statics_physical_failures"] == ["tipped", "slid"]
 
 
-def test_a_lighter_load_keeps_every_margin_and_every_robot_in_place():
-    kin, phys, lost = _heavy(1.5)
+def test_a_lighter_load_keeps_every_margin_and_every_robot_on_its_ground():
+    kin, phys = _heavy(1.5)
     assert kin["success"] and kin["physical_failures"] == [] and kin["min_slide_margin_n"] > 0.0
-    assert phys["success"] and phys["physical_failures"] == []
-    assert lost < 0.005  # the servo's lag only
+    assert kin["min_tip_margin_nm"] > 0.0
+    assert phys["success"] and phys["physical_failures"] == [] and phys["statics_physical_failures"] == []
+    assert phys["min_slide_margin_n"] > 0.0 and phys["min_tip_margin_nm"] > 0.0
+    assert phys["robot_max_tilt_deg"] < mujoco_model.TIP_TILT_DEG
+    assert phys["ground_lost_window_max_m"] < mujoco_model.SLIDE_M

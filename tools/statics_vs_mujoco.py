@@ -26,6 +26,7 @@ def main():
     args = ap.parse_args()
     for preset in ("lab", "paper-sim"):
         body = bodies.bodies(preset, dict(load_mass_kg=1.3, rod_mass_kg=0.2, drive_force_n=50.0,
+                                          mu=3.0, robot_mass_kg=3.0,
                                           load_com_m=(0.02, -0.01, 0.01)))
         g = geometry(preset)
         sc = scenario.load("balance")

@@ -26,13 +26,16 @@ from sim_harness import runner, scenario  # noqa: E402
 from sim_harness.placement import start_configuration  # noqa: E402
 
 
-def mujoco_row(name, kp, kv, drive=None, robot_kg=None):
+def mujoco_row(name, tau, drive=None, robot_kg=None, mu=None, wheel_base=None):
     from sim_harness.worlds import mujoco_model as mm
-    saved = mm.SERVO_KP, mm.SERVO_KV
-    mm.SERVO_KP, mm.SERVO_KV = kp, kv
     sc = scenario.load(name)
+    sc.bodies = dict(sc.bodies, drive_tau_s=tau)
     if drive is not None:
         sc.bodies = dict(sc.bodies, drive_force_n=drive)
+    if mu is not None:
+        sc.bodies = dict(sc.bodies, mu=mu)
+    if wheel_base is not None:
+        sc.bodies = dict(sc.bodies, wheel_base_m=wheel_base)
     if robot_kg is not None:
         sc.bodies = dict(sc.bodies, robot_mass_kg=robot_kg)
     done = []
@@ -54,7 +57,6 @@ def mujoco_row(name, kp, kv, drive=None, robot_kg=None):
         r = runner.run(sc, world="mujoco", record=False)
     finally:
         mm.MujocoWorld.move_agents = move
-        mm.SERVO_KP, mm.SERVO_KV = saved
     s = r.metrics.summary()
     return dict(step_done_median=float(np.median(done)), step_done_p5=float(np.percentile(done, 5)),
                 flips=s["toggle_flips"], max_tilt_deg=s["max_tilt_deg"], success=s["success"],
@@ -100,17 +102,22 @@ def main(argv=None):
     ap.add_argument("--scenario", default="obstacle-course")
     ap.add_argument("--quick", action="store_true", help="the first rows of each table only")
     a = ap.parse_args(argv)
-    rows = [("10 ms servo, 3 N (default)", 2000.0, 100.0, None, None),
-            ("10 ms servo, 20 N", 2000.0, 100.0, 20.0, None),
-            ("10 ms servo, 1000 N", 2000.0, 100.0, 1000.0, None),
-            ("1 ms servo, 3 N", 2e5, 1000.0, None, None),
-            ("1 ms servo, 3 N, 0.25 kg", 2e5, 1000.0, None, 0.25),
-            ("1 ms servo, 20 N", 2e5, 1000.0, 20.0, None),
-            ("1 ms servo, 100 N", 2e5, 1000.0, 100.0, None)]
+    # drive_tau_s, drive_force_n, robot_mass_kg, mu, wheel_base_m (None: the scenario's). A
+    # drive stronger than friction (mu N, about 5 N for a 1 kg robot on mu 0.5) only spins its
+    # wheels, so the strong drives get a floor that grips them (mu 20); and one whose
+    # accelerations beat g * arm / h (about 4 m/s^2 on the lab robot) tips its robot over, so
+    # they get a 1 m wheel base
+    rows = [("10 ms servo, 3 N (default)", 0.01, None, None, None, None),
+            ("10 ms servo, 20 N, mu 20, 1 m base", 0.01, 20.0, None, 20.0, 1.0),
+            ("10 ms servo, 1000 N, mu 20, 1 m base", 0.01, 1000.0, None, 20.0, 1.0),
+            ("2 ms servo, 3 N", 0.002, None, None, None, None),
+            ("2 ms servo, 3 N, 0.25 kg", 0.002, None, 0.25, None, None),
+            ("2 ms servo, 20 N, mu 20, 1 m base", 0.002, 20.0, None, 20.0, 1.0),
+            ("2 ms servo, 100 N, mu 20, 1 m base", 0.002, 100.0, None, 20.0, 1.0)]
     print("| drive | step done (median / 5th pct) | toggle flips | max tilt | verdict |")
     print("|---|---|---|---|---|")
-    for label, kp, kv, drive, kg in rows[:1] if a.quick else rows:
-        r = mujoco_row(a.scenario, kp, kv, drive, kg)
+    for label, tau, drive, kg, mu, base in rows[:1] if a.quick else rows:
+        r = mujoco_row(a.scenario, tau, drive, kg, mu, base)
         print("| %s | %.2f / %.2f | %d | %.1f deg | %s |" % (label, r["step_done_median"], r["step_done_p5"],
                                                           r["flips"], r["max_tilt_deg"], verdict(r)), flush=True)
     print("\n| kinematic world, lag | controller | toggle flips | max tilt | verdict |")

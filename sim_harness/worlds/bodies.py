@@ -25,19 +25,25 @@ Fields (SI units):
   mu                  wheel-floor friction coefficient [-]
   drive_force_n       the largest horizontal force the drive holds against (motor stall torque
                       through the wheels, all wheels together) [N]
+  drive_tau_s         the drive's bandwidth: the time constant [s] of its velocity loop, the
+                      robot's mass over the servo's velocity gain (m / kv); 0.01 s = a
+                      bandwidth of 1 / (2 pi tau) = 15.9 Hz. Used by the MuJoCo world only
+                      (sim_harness.worlds.mujoco_model.servo_gains); the statics and the
+                      kinematic world have no drive dynamics
   gravity_mps2        [m/s^2]
 """
 
 import math
 
 FIELDS = ("load_mass_kg", "load_com_m", "rod_mass_kg", "robot_mass_kg", "wheel_base_m",
-          "tip_arm_m", "mu", "drive_force_n", "gravity_mps2")
+          "tip_arm_m", "mu", "drive_force_n", "drive_tau_s", "gravity_mps2")
 
 # The lab rig (Section VI.B): small ESP32 omni robots, 0.06 m footprint radius, a 0.35 m
 # triangle of light rods. Assumed: a 0.5 kg load (plywood or acrylic triangle with markers),
 # 0.05 kg rods (aluminium tube with two ball joints), 1.0 kg robots (three N20-class gear motors,
 # battery, board), wheels at 0.045 m, rubber rollers on a lab floor (mu 0.5), a drive that holds
-# 3 N horizontally.
+# 3 N horizontally and answers a velocity command with a 10 ms time constant (a small geared
+# motor with its speed loop: tens of hertz of bandwidth).
 _LAB = {
     "load_mass_kg": 0.5,
     "load_com_m": (0.0, 0.0, 0.0),
@@ -47,6 +53,7 @@ _LAB = {
     "tip_arm_m": 0.0225,
     "mu": 0.5,
     "drive_force_n": 3.0,
+    "drive_tau_s": 0.01,
     "gravity_mps2": 9.81,
 }
 
@@ -81,7 +88,7 @@ def check_field(k, v):
     if not _finite(v):
         raise ValueError("%s: expected a finite number, got %r" % (k, v))
     v = float(v)
-    if k in ("load_mass_kg", "gravity_mps2") and v <= 0.0:
+    if k in ("load_mass_kg", "gravity_mps2", "drive_tau_s") and v <= 0.0:
         raise ValueError("%s: must be > 0, got %g" % (k, v))
     if v < 0.0:
         raise ValueError("%s: must be >= 0, got %g" % (k, v))
