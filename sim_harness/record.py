@@ -48,8 +48,19 @@ def summary_text(run):
                      "tension); smallest margins: tipping %.3f N m, sliding %.2f N%s" % (
                          s["rod_max_compression_n"], s["rod_max_tension_n"], s["rod_tension_s"],
                          s["min_tip_margin_nm"], s["min_slide_margin_n"],
-                         "; a robot " + " and ".join(s["physical_failures"])
-                         if s["physical_failures"] else ""))
+                         "; a robot " + " and ".join(s.get("statics_physical_failures", s["physical_failures"]))
+                         if s.get("statics_physical_failures", s["physical_failures"]) else ""))
+    if s.get("mujoco_rod_max_compression_n") is not None:  # MuJoCo's own (its constraint forces)
+        lines.append("  MuJoCo's rods: compression up to %.2f N, tension up to %.2f N; against the statics "
+                     "at the same postures: %.2f N at worst, %.3f N RMS" % (
+                         s["mujoco_rod_max_compression_n"], s["mujoco_rod_max_tension_n"],
+                         s["rod_force_gap_max_n"], s["rod_force_gap_rms_n"]))
+    if s.get("robot_max_tilt_deg") is not None:  # MuJoCo's robots on their wheels
+        lines.append("  MuJoCo's robots: tilt up to %.1f deg (a wheel %.1f mm up), pushed up to %.1f mm "
+                     "off their commands within 1 s, wheels slipped %.1f mm%s" % (
+                         s["robot_max_tilt_deg"], 1000 * max(0.0, s["wheel_lift_max_m"]),
+                         1000 * s["ground_lost_window_max_m"], 1000 * s["wheel_slip_max_m"],
+                         "; a robot " + " and ".join(s["physical_failures"]) if s["physical_failures"] else ""))
     if s.get("trajectory_rms_orientation_error_deg") is not None:  # [[trajectory]] (issue 16)
         lines.append("  trajectory: orientation error RMS %.2f, max %.2f deg; yaw error RMS %.2f, max %.2f "
                      "deg; centre height error RMS %.1f, max %.1f mm; waypoints reached after %s" % (

@@ -170,6 +170,58 @@ def test_the_same_controllers_balance_the_load_in_mujoco_as_in_the_kinematic_wor
     # MuJoCo's robots keep their ground by its contacts, not only by the statics' say
     assert m["statics_physical_failures"] == [] and m["robot_max_tilt_deg"] < 0.5
     assert m["wheel_slip_max_m"] < 0.001 and m["ground_lost_window_max_m"] < mujoco_model.SLIDE_M / 2
+    # MuJoCo's own rod forces beside the statics' (same samples, same postures): the same
+    # forces within what the pack's accelerations add (a few newtons at the start's drop)
+    assert m["mujoco_rod_max_compression_n"] == pytest.approx(m["rod_max_compression_n"], rel=0.5)
+    assert m["rod_force_gap_rms_n"] < 0.15 and m["rod_force_gap_max_n"] < 2.5
+
+
+def test_mujoco_s_own_rod_forces_in_a_run_agree_with_the_statics_where_the_pack_rests():
+    # a MuJoCo world held still (every robot sent where it is) on the lab rig's level posture:
+    # the run's own rod forces (efc_force of the connects) beside the statics' of the same
+    # postures, sampled as a run samples them (sim_harness.worlds.statics.RodWatch)
+    g = geometry("lab")
+    body = bodies.bodies("lab")
+    pack = random_start("lab", 3).pack
+    w = mujoco_model.MujocoWorld(g, body, pack, 0.02)
+    for _ in range(50):  # 1 s to settle
+        w.move_agents(w.ax[:], w.ay[:])
+    watch = statics.RodWatch(g, body, stride=1)
+    for k in range(25):
+        w.move_agents(w.ax[:], w.ay[:])
+        watch.observe(0.02 * k, w)
+    s = watch.summary()
+    assert watch.world_samples == 25
+    assert s["mujoco_rod_max_compression_n"] == pytest.approx(s["rod_max_compression_n"], rel=0.01)
+    assert s["rod_force_gap_max_n"] < 0.01 * s["rod_max_compression_n"]
+    assert s["rod_force_gap_rms_n"] <= s["rod_force_gap_max_n"]
+    # the kinematic world has no rod forces of its own: no such figures
+    kin = statics.RodWatch(g, body, stride=1)
+    kin.observe(0.0, random_start("lab", 3).pack)
+    assert "rod_force_gap_max_n" not in kin.summary()
+
+
+def test_the_drive_bandwidth_sets_the_servo_and_a_slower_drive_lags_more():
+    # [bodies] drive_tau_s: the velocity loop's time constant, m / kv (m: robot and pad)
+    body = bodies.bodies("lab")
+    kp, kv = mujoco_model.servo_gains(body)
+    m = body["robot_mass_kg"] + mujoco_model.PAD_MASS_KG
+    assert kv == pytest.approx(m / 0.01) and kp == pytest.approx(m / (5 * 0.01 ** 2), rel=1e-3)
+    # one robot sent 1 mm in x in one 20 ms tick, from rest: the share done within the tick
+    # (drives strong enough, on a floor gripping enough, that the force limit does not decide)
+    g = geometry("lab")
+
+    def done(tau):
+        strong = dict(body, drive_tau_s=tau, drive_force_n=100.0, mu=20.0)
+        w = mujoco_model.MujocoWorld(g, strong, random_start("lab", 3).pack, 0.02)
+        for _ in range(25):
+            w.move_agents(w.ax[:], w.ay[:])
+        x0 = w.ax[0]
+        w.move_agents([w.ax[0] + 0.001] + w.ax[1:], w.ay[:])
+        return (w.ax[0] - x0) / 0.001
+    fast, slow, slower = done(0.002), done(0.01), done(0.03)
+    # measured: 0.74, 0.59, 0.25 of the step
+    assert fast > slow > slower and slower < 0.4 < slow < 0.8
 
 
 def test_an_unknown_world_is_refused_by_name():
@@ -184,4 +236,8 @@ def test_pack_sim_runs_in_the_mujoco_world(tmp_path, capsys):
     rc = main(["sim", "--scenario", "balance", "--world", "mujoco", "--out", str(tmp_path)])
     s = json.loads((tmp_path / "balance.json").read_text())
     assert rc == 0 and s["world"] == "mujoco" and s["success"]
-    assert "SUCCESS" in capsys.readouterr().out
+    assert s["mujoco_rod_max_compression_n"] > 0.0 and s["rod_force_gap_rms_n"] < 0.15
+    assert s["physical_failures"] == [] and s["robot_max_tilt_deg"] < 0.5
+    out = capsys.readouterr().out
+    assert "SUCCESS" in out
+    assert "MuJoCo's rods: compression up to" in out and "MuJoCo's robots: tilt up to" in out

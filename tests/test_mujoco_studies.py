@@ -37,7 +37,7 @@ def test_a_montecarlo_study_runs_the_same_trials_in_both_worlds():
     for k, m in zip(kin, phys):
         # the same record, and MuJoCo's own figures of its robots' ground and rod forces
         assert set(k) < set(m) and {"physical_failures", "statics_physical_failures",
-                                    "robot_max_tilt_deg"} <= set(m)
+                                    "robot_max_tilt_deg", "mujoco_rod_max_compression_n"} <= set(m)
         for f in SAME_START:
             assert k[f] == m[f]
         # the same start posture: the same tilt and the same rod forces at t = 0 (the largest)

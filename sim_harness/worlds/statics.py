@@ -282,6 +282,13 @@ class RodWatch:
         self._drive = body["drive_force_n"]
         self._jz = geometry["joint_z_m"]
         self._rod = geometry["rod_m"]
+        # a world with rod forces of its own (MuJoCo: pack.rod_forces()), read at the same
+        # samples: its largest compression and tension, and how far they are from the statics'
+        self.world_samples = 0
+        self.world_max_compression_n = 0.0
+        self.world_max_tension_n = 0.0
+        self.world_gap_max_n = 0.0
+        self._world_gap_sq = 0.0
 
     def observe(self, t, pack):
         n = self._n
@@ -329,6 +336,23 @@ class RodWatch:
                 self.first_slide_s = t
         if tension:
             self.tension_ticks += 1
+        world = getattr(pack, "rod_forces", None)
+        if world is not None:
+            self._observe_world(world(), f)
+
+    def _observe_world(self, wf, f):
+        """The world's own axial rod forces wf (+ compression) against the statics' f [N]."""
+        self.world_samples += 1
+        for i in range(6):
+            w = float(wf[i])
+            if w > self.world_max_compression_n:
+                self.world_max_compression_n = w
+            if -w > self.world_max_tension_n:
+                self.world_max_tension_n = -w
+            gap = abs(w - f[i])
+            if gap > self.world_gap_max_n:
+                self.world_gap_max_n = gap
+            self._world_gap_sq += gap * gap
 
     def failures(self):
         out = []
@@ -351,4 +375,17 @@ class RodWatch:
             "first_tip_s": self.first_tip_s,
             "first_slide_s": self.first_slide_s,
             "statics_stride": self.stride,
+            **(self.world_summary() if self.world_samples else {}),
+        }
+
+    def world_summary(self):
+        """The world's own rod forces (MuJoCo's) beside the statics': largest compression and
+        tension [N], and their difference from the statics' at the same samples and postures,
+        largest and RMS over rods and samples [N]."""
+        n = 6 * self.world_samples
+        return {
+            "mujoco_rod_max_compression_n": self.world_max_compression_n,
+            "mujoco_rod_max_tension_n": self.world_max_tension_n,
+            "rod_force_gap_max_n": self.world_gap_max_n,
+            "rod_force_gap_rms_n": math.sqrt(self._world_gap_sq / n),
         }
