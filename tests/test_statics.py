@@ -226,6 +226,11 @@ def test_bodies_table_errors_name_the_field():
         _lab_balance(mu=-0.1)
     with pytest.raises(scenario.ScenarioError, match="bodies.load_com_m: expected"):
         _lab_balance(load_com_m=[0.0, 0.0])
+    with pytest.raises(scenario.ScenarioError, match="bodies.drive_tau_s: must be > 0, got 0"):
+        _lab_balance(drive_tau_s=0.0)
+    # the drive's bandwidth is a stated assumption with its unit, and a scenario may set it
+    assert bodies.bodies("lab")["drive_tau_s"] == 0.01
+    assert _lab_balance(drive_tau_s=0.03).body_params()["drive_tau_s"] == 0.03
 
 
 def test_study_reports_count_the_trials_that_tipped_slid_or_had_a_rod_in_tension():
