@@ -12,6 +12,7 @@ while stalled fails with "stalled"; one still making progress with "goal_not_rea
 
 import collections
 import math
+import statistics
 
 from shared_algo.params import N_AGENTS, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
@@ -282,6 +283,14 @@ def physics_report(results):
 
     def ext(key, f):
         return f(s[key] for s in rows) if rows else None
+    world = [s for s in rows if s.get("mujoco_rod_max_compression_n") is not None]
+    own = {} if not world else {  # a world with forces and verdicts of its own (MuJoCo)
+        "mujoco_rod_max_compression_n": max(s["mujoco_rod_max_compression_n"] for s in world),
+        "mujoco_rod_max_tension_n": max(s["mujoco_rod_max_tension_n"] for s in world),
+        "rod_force_gap_max_n": max(s["rod_force_gap_max_n"] for s in world),
+        "rod_force_gap_rms_n_median": statistics.median(s["rod_force_gap_rms_n"] for s in world),
+        "statics_physical_failure_trials": sum(1 for s in world if s.get("statics_physical_failures")),
+    }
     return {
         "rod_max_compression_n": ext("rod_max_compression_n", max),
         "rod_max_tension_n": ext("rod_max_tension_n", max),
@@ -291,6 +300,7 @@ def physics_report(results):
         "tipped_trials": sum(1 for s in rows if "tipped" in s["physical_failures"]),
         "slid_trials": sum(1 for s in rows if "slid" in s["physical_failures"]),
         "physical_failure_trials": sum(1 for s in rows if s["physical_failures"]),
+        **own,
     }
 
 

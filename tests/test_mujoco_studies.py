@@ -49,6 +49,11 @@ def test_a_montecarlo_study_runs_the_same_trials_in_both_worlds():
         # where the worlds differ: rigid rods against MuJoCo's soft constraints
         assert k["max_residual_m"] < 1e-9 < m["max_residual_m"] < mujoco_model.RESIDUAL_BOUND_M
     assert rk["success_rate"] == rm["success_rate"] == 1.0
+    # the study's physics block: MuJoCo's own rod forces and verdicts beside the statics'
+    pk, pm = rk["physics"], rm["physics"]
+    assert "mujoco_rod_max_compression_n" not in pk
+    assert pm["mujoco_rod_max_compression_n"] > 0.0 and pm["rod_force_gap_rms_n_median"] < 0.2
+    assert pm["physical_failure_trials"] == pm["statics_physical_failure_trials"] == 0
 
 
 def test_the_kinematic_study_is_unchanged_by_the_world_argument():
@@ -98,6 +103,14 @@ def test_courses_run_the_same_courses_in_both_worlds():
     assert kin["world"] == "kinematic" and phys["world"] == "mujoco"
     assert [r["course"] for r in kin["runs"]] == [r["course"] for r in phys["runs"]]
     assert [r["family"] for r in kin["runs"]] == [r["family"] for r in phys["runs"]]
+    # tipping and sliding counted as failures in both worlds: the statics' in the kinematic
+    # one, MuJoCo's contacts' in MuJoCo
+    for rep in (kin, phys):
+        p = rep["per_controller"]["toggle"]
+        assert p["successes_counting_physical"] == sum(
+            1 for r in rep["runs"] if r["success"] and not r["physical_failures"])
+    assert "counted a failure (MuJoCo's contacts)" in courses.table(phys)
+    assert "counted a failure (the statics)" in courses.table(kin)
 
 
 @pytest.mark.parametrize("cmd,extra,key", [

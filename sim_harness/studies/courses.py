@@ -531,6 +531,11 @@ def table(rep):
         p = rep["per_controller"][name]
         lines.append("%s, route %s: %d of %d courses (%.0f%%)" % (name, rep["route"], p["successes"], p["courses"],
                                                                100 * p["success_rate"]))
+        if "successes_counting_physical" in p:  # a robot that tipped or slid counted a failure too
+            lines.append("  with a robot that tipped or slid counted a failure (%s): %d of %d (%.0f%%)" % (
+                "MuJoCo's contacts" if rep.get("world") == "mujoco" else "the statics",
+                p["successes_counting_physical"], p["courses"],
+                100.0 * p["successes_counting_physical"] / max(1, p["courses"])))
         lines.append("  " + head)
         rows = []
         for f, g in p["families"].items():
