@@ -197,7 +197,7 @@ def test_pack_bench_prints_the_mujoco_world(capsys, monkeypatch):
     assert "MuJoCo" not in capsys.readouterr().out
 
 
-# ---- issue 15 part 4: a rod's push slides a robot (sim_harness/scenarios/lab-heavy-load.toml) --
+# ---- issue 15 part 4: a rod's push tips and slides a robot (sim_harness/scenarios/lab-heavy-load.toml) --
 
 def _heavy(mass_kg=None):
     sc = scenario.load("lab-heavy-load")

@@ -413,9 +413,13 @@ def result(course, run, name=None):
         "compression_violations": s["compression_violations"],
         "stalled": s["stalled"], "stalled_since_s": s["stalled_since_s"], "stalls": s["stalls"],
         "first_stall_s": s["first_stall_s"], "blocked_ticks": s["blocked_ticks"],
-        "physical_failures": s["physical_failures"],  # tipped / slid (statics), beside reasons
+        "physical_failures": s["physical_failures"],  # tipped / slid, beside reasons
         "params": course.params,
     }
+    if "statics_physical_failures" in s:  # MuJoCo: its contacts' verdict above, the statics' here
+        for k in ("statics_physical_failures", "robot_max_tilt_deg", "ground_lost_window_max_m",
+                  "wheel_slip_max_m", "mujoco_first_slide_s", "mujoco_rod_max_compression_n"):
+            out[k] = s[k]
     if s["time_to_goal_s"] is None:
         out["diagnosis"] = diagnose(sc, run.start.pack, sc.controller_params())
     return out

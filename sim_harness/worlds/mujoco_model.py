@@ -312,8 +312,10 @@ class MujocoPack:
 
 RESIDUAL_BOUND_M = 1e-4  # the soft constraints' worst allowed residual in this world [m]
 TIP_TILT_DEG = 5.0  # a robot tilted this far has tipped [deg] (a wheel 6 mm up: past rocking) ...
-SLIDE_M = 0.01      # ... and one pushed this far off its commands within SLIDE_WINDOW_S has slid [m]
-                    # (the servo's lag alone: up to 3 mm, balance and lab-balance)
+SLIDE_M = 0.025     # ... and one pushed this far off its commands within SLIDE_WINDOW_S has slid [m]:
+                    # about twice the servo's lag alone at its worst (13.7 mm: trim's corrections
+                    # at full speed in 400 trials of the Sec. VI.A study; 7.6 mm carrying on the
+                    # courses; 3 mm balance, lab-balance)
 SLIDE_WINDOW_S = 1.0
 
 
@@ -331,7 +333,7 @@ class MujocoWorld(Pack):
              shows the rocking short of that: a 1.5 kg load dropping into its rods at the
              start of lab-heavy-load lifts a wheel 1.4 mm (1.2 deg) for a moment, and it
              comes back
-    slid     a robot pushed more than SLIDE_M off where its commands put it within
+    slid     a robot pushed more than SLIDE_M (2.5 cm) off where its commands put it within
              SLIDE_WINDOW_S (each tick's miss, summed over the window): its wheels slipped on
              the floor (the push beat friction; wheel_slip_max_m, net, says how far) or its
              drive gave way (the push beat drive_force_n); first_slide_s,
