@@ -31,7 +31,7 @@ def mujoco_speed(trials=3, seed=1, physics_steps=2000):
     from sim_harness.placement import start_configuration
     sc = montecarlo.study_scenario()
     st = start_configuration(sc, random.Random(montecarlo.trial_seed(seed, 0)))
-    world = MujocoWorld(sc.geometry, sc.body_params(), st.pack, 1.0 / sc.rate_hz)
+    world = MujocoWorld(sc.geometry, sc.body_params(), st.pack, 1.0 / sc.rate_hz, headings=st.headings)
     t0 = time.perf_counter()
     world.sim.step(physics_steps)
     wall = time.perf_counter() - t0
