@@ -337,9 +337,9 @@ class MujocoWorld(Pack):
              SLIDE_WINDOW_S (each tick's miss, summed over the window): its wheels slipped on
              the floor (the push beat friction; wheel_slip_max_m, net, says how far) or its
              drive gave way (the push beat drive_force_n); first_slide_s,
-             ground_lost_window_max_m. (A window, because the servo's lag leaves a fraction
-             of a millimetre of miss now and then that the next commands make up, and over a
-             90 s run the sum, ground_lost_m, reaches centimetres with every margin safe.)
+             ground_lost_window_max_m. (A window, because the servo's lag leaves misses
+             too, up to 13.7 mm within a second at full speed, and over a 90 s run their
+             sum, ground_lost_m, reaches centimetres with every margin safe.)
     physical_failures() names them as the statics does (sim_harness.worlds.statics)."""
 
     residual_bound_m = RESIDUAL_BOUND_M
