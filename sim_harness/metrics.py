@@ -12,6 +12,7 @@ while stalled fails with "stalled"; one still making progress with "goal_not_rea
 
 import collections
 import math
+import statistics
 
 from shared_algo.params import N_AGENTS, side_of
 from shared_algo.sensing import inside_polygon, nearest_on_polygon
@@ -67,6 +68,8 @@ class Metrics:
         self._window = collections.deque(maxlen=max(1, int(round(self.stall_window_s * sc.rate_hz))) + 1)
         self.carry_max_tilt_deg = 0.0  # largest tilt once levelled [deg]
         self.fault = None  # (failure, note): what ended the run early (runner: a controller fault)
+        self.ground = None  # finish(): a world's own figures of its robots' ground (MuJoCo) ...
+        self.world_physical = None  # ... and its tipped / slid verdicts
         self.residual_bound_m = RESIDUAL_BOUND_M
         # rod forces, tipping and sliding (sim_harness.worlds.statics), at about STATICS_HZ
         body = sc.body_params() if hasattr(sc, "body_params") else None
@@ -194,6 +197,9 @@ class Metrics:
         self.node_height_error_m = max(abs(z - self.node_z) for z in pack.nz)
         self.flips = sum(getattr(k, "flips", 0) for k in controllers)
         self.blocked_moves = pack.blocked_steps
+        # a world that watches its robots' ground itself (MuJoCo): its verdicts and figures
+        self.ground = pack.ground_summary() if hasattr(pack, "ground_summary") else None
+        self.world_physical = pack.physical_failures() if self.ground is not None else None
 
     @property
     def settle_s(self):
@@ -227,8 +233,17 @@ class Metrics:
         return out
 
     def physical_failures(self):
-        """"tipped" and/or "slid" when a robot's margin went negative (sim_harness.worlds.statics).
+        """"tipped" and/or "slid": in the kinematic world when a robot's margin went negative
+        (sim_harness.worlds.statics); in a world that shows its robots lose their ground
+        (MuJoCo: a wheel off the floor, a robot pushed off its commanded place), what that world
+        showed (the statics' verdict on its postures is statics_physical_failures()).
         Reported beside failures(), not in it: success keeps its kinematic meaning."""
+        if self.world_physical is not None:
+            return list(self.world_physical)
+        return self.statics_physical_failures()
+
+    def statics_physical_failures(self):
+        """"tipped" and/or "slid" when the statics put a robot's margin below 0."""
         return self.rods.failures() if self.rods is not None else []
 
     def summary(self):
@@ -264,6 +279,8 @@ class Metrics:
             **({} if self.overhead is None else {"min_load_overhead_clearance_m": (
                 None if math.isinf(self.overhead.min_clearance_m) else self.overhead.min_clearance_m)}),
             "physical_failures": self.physical_failures(),
+            **({} if self.ground is None else
+               dict(self.ground, statics_physical_failures=self.statics_physical_failures())),
         }
 
 
@@ -276,6 +293,14 @@ def physics_report(results):
 
     def ext(key, f):
         return f(s[key] for s in rows) if rows else None
+    world = [s for s in rows if s.get("mujoco_rod_max_compression_n") is not None]
+    own = {} if not world else {  # a world with forces and verdicts of its own (MuJoCo)
+        "mujoco_rod_max_compression_n": max(s["mujoco_rod_max_compression_n"] for s in world),
+        "mujoco_rod_max_tension_n": max(s["mujoco_rod_max_tension_n"] for s in world),
+        "rod_force_gap_max_n": max(s["rod_force_gap_max_n"] for s in world),
+        "rod_force_gap_rms_n_median": statistics.median(s["rod_force_gap_rms_n"] for s in world),
+        "statics_physical_failure_trials": sum(1 for s in world if s.get("statics_physical_failures")),
+    }
     return {
         "rod_max_compression_n": ext("rod_max_compression_n", max),
         "rod_max_tension_n": ext("rod_max_tension_n", max),
@@ -285,6 +310,7 @@ def physics_report(results):
         "tipped_trials": sum(1 for s in rows if "tipped" in s["physical_failures"]),
         "slid_trials": sum(1 for s in rows if "slid" in s["physical_failures"]),
         "physical_failure_trials": sum(1 for s in rows if s["physical_failures"]),
+        **own,
     }
 
 
