@@ -42,9 +42,10 @@ def test_on_balance_the_servos_lag_is_a_start_transient_of_millimetres():
     exact = open_loop.replay(run, "exact")
     servo = open_loop.replay(run, "servo")
     r = servo.summary()
-    # the robots start from rest behind 3 N servos: 2.2 mm at 0.06 s, measured; then they hold
-    assert 1e-3 < r["max_node_gap_m"] < 5e-3 and r["at_s"] < 0.2, r
-    assert servo.node_gap_m[servo.t > 1.0].max() < 1e-3  # 0.18 mm measured
+    # the robots start from rest behind 3 N servos, their wheels on their drive pads: 2.5 mm at
+    # 0.38 s, measured (the model with robots on slides: 2.2 mm at 0.06 s); then they hold
+    assert 1e-3 < r["max_node_gap_m"] < 5e-3 and r["at_s"] < 0.6, r
+    assert servo.node_gap_m[servo.t > 1.0].max() < 1e-3  # 0.31 mm measured (after 1.5 s: 0.003 mm)
     assert r["max_node_gap_m"] > 20 * exact.node_gap_m.max()
 
 

@@ -7,7 +7,6 @@ Prints the table docs/PHYSICS.md quotes (about 40 s).
     .venv/bin/python tools/open_loop_replay.py [--scenario balance --scenario obstacle-course]
 """
 import argparse
-import contextlib
 import pathlib
 import sys
 import time
@@ -18,7 +17,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim_harness import runner, scenario  # noqa: E402
-from sim_harness.worlds import mujoco_model as mm  # noqa: E402
 from sim_harness.worlds import open_loop  # noqa: E402
 
 # (label, drive, servo kp [N/m], kv [N s/m] or None for the model's, drive force [N] or None)
@@ -26,20 +24,8 @@ ROWS = (
     ("robots exact (softness and the load's inertia alone)", "exact", None, None, None),
     ("servo as modelled: 10 ms, the preset's drive force", "servo", None, None, None),
     ("servo 10 ms, 100 N (its lag alone)", "servo", None, None, 100.0),
-    ("servo 1 ms (kp 2e5, kv 1000), 100 N", "servo", 2e5, 1000.0, 100.0),
+    ("servo 1 ms ([bodies] drive_tau_s = 0.001), 100 N", "servo", 0.001, None, 100.0),
 )
-
-
-@contextlib.contextmanager
-def servo_gains(kp, kv):
-    """The model's servo gains set to (kp, kv) for a while (None: left as they are)."""
-    saved = mm.SERVO_KP, mm.SERVO_KV
-    if kp is not None:
-        mm.SERVO_KP, mm.SERVO_KV = kp, kv
-    try:
-        yield
-    finally:
-        mm.SERVO_KP, mm.SERVO_KV = saved
 
 
 def first_over(rep, bound_m):
@@ -65,13 +51,14 @@ def main():
                  ", a robot slides from %.2f s" % slide if slide is not None else ""))
         print("  | drive | largest node gap (at) | median | after the first 1 s | first over 1 mm / 1 cm "
               "| largest robot gap | largest anchor gap | wall |")
-        for label, drive, kp, kv, force in ROWS:
+        for label, drive, tau, _, force in ROWS:
             body = sc.body_params()
             if force is not None:
                 body = dict(body, drive_force_n=force)
+            if tau is not None:  # the servo's bandwidth (mujoco_model.servo_gains)
+                body = dict(body, drive_tau_s=tau)
             t0 = time.perf_counter()
-            with servo_gains(kp, kv):
-                rep = open_loop.replay(run, drive, body)
+            rep = open_loop.replay(run, drive, body)
             wall = time.perf_counter() - t0
             r = rep.summary()
             later = rep.node_gap_m[rep.t > 1.0].max()

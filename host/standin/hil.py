@@ -492,7 +492,7 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
             from sim_harness.worlds.mujoco_model import MujocoWorld
         except ImportError as e:
             raise HilError("world=mujoco needs the physics extra (pip install -e '.[physics]'): %s" % e) from None
-        pack = MujocoWorld(g, sc.body_params(), pack, 1.0 / sc.rate_hz)
+        pack = MujocoWorld(g, sc.body_params(), pack, 1.0 / sc.rate_hz, headings=headings)
     params = sc.controller_params()
     # set_gains carries Eq. 6's six gains; the rest reach a robot through its config's params
     unsent = dict((k, sc.gains[k]) for k in sc.gains if k not in wire_fmt.GAIN_NAMES)

@@ -4,8 +4,9 @@ with the nodes the kinematic world put there (issue 15, part 3).
 
 Two drives, to tell apart what each part of the MuJoCo world contributes:
 
-    exact   each robot's slide joints are set, every 1 ms physics step, to the recorded path
-            (linear within the control tick, the path's velocity as the joints' velocity): the
+    exact   each robot's x and y (its free joint's, and its drive pad's slide joints) are set,
+            every 1 ms physics step, to the recorded path (linear within the control tick, the
+            path's velocity as the joints' velocity; its height and attitude left free): the
             robots go exactly where the kinematic robots went, as mocap bodies would, and what
             is left is MuJoCo's: soft rod constraints (solref/solimp) and the load's mass and
             inertia (the kinematic world is quasi-static)
@@ -60,16 +61,21 @@ def start_pack(run):
 
 
 def _joints(world):
-    """Per robot and axis (x, y): the slide joint's qpos and qvel addresses."""
+    """Per robot and axis (x, y): the qpos and qvel addresses of its pad's slide joint and of its
+    own free joint's translation (a robot is a free body standing on its pad)."""
     m = world.sim.model
-    out = []
+    pads, free = [], []
     for i in range(N_AGENTS):
         for ax in "xy":
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "robot_%d_%s" % (i, ax))
             if j < 0:
                 raise ValueError("the MuJoCo model has no slide joint robot_%d_%s to drive exactly" % (i, ax))
-            out.append((int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])))
-    return out
+            pads.append((int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])))
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "robot_%d_free" % i)
+        if j < 0:
+            raise ValueError("the MuJoCo model has no free joint robot_%d_free to drive exactly" % i)
+        free += [(int(m.jnt_qposadr[j]) + c, int(m.jnt_dofadr[j]) + c) for c in (0, 1)]
+    return pads, free
 
 
 def replay(run, drive="servo", body=None, until_s=None):
@@ -83,13 +89,16 @@ def replay(run, drive="servo", body=None, until_s=None):
     if tr is None or len(tr.t) < 2:
         raise ValueError("replay: the run has no recorded trace (runner.run(record=True))")
     dt = 1.0 / sc.rate_hz
-    world = MujocoWorld(sc.geometry, body if body is not None else sc.body_params(), start_pack(run), dt)
+    world = MujocoWorld(sc.geometry, body if body is not None else sc.body_params(), start_pack(run), dt,
+                        headings=run.start.headings)  # each robot's wheels turned as it is
     model, data = world.sim.model, world.sim.data
     n_sub = world.steps_per_tick
     if drive == "exact":
-        joints = _joints(world)
-        qadr = np.array([q for q, _ in joints])
-        vadr = np.array([v for _, v in joints])
+        pads, free = _joints(world)
+        qadr = np.array([q for q, _ in pads])
+        vadr = np.array([v for _, v in pads])
+        fq = np.array([q for q, _ in free])
+        fv = np.array([v for _, v in free])
         origin = np.asarray(tr.agents[0])
         # no servo forces: they would act on the robots within a step, and through the rods on
         # the load, before the joints are set again (the joints alone say where the robots are)
@@ -104,11 +113,13 @@ def replay(run, drive="servo", body=None, until_s=None):
         else:  # joint coordinate = displacement from the model's start (its qpos0 is 0)
             q0 = np.asarray(a0) - origin
             step = np.asarray(a1) - np.asarray(a0)
-            for s in range(n_sub):
+            for s in range(n_sub):  # the pad and the robot on it, both where the path says
                 data.qpos[qadr] = q0 + (s / n_sub) * step
-                data.qvel[vadr] = step / dt
+                data.qpos[fq] = q0 + origin + (s / n_sub) * step
+                data.qvel[vadr] = data.qvel[fv] = step / dt
                 mujoco.mj_step(model, data)
             data.qpos[qadr] = np.asarray(a1) - origin
+            data.qpos[fq] = np.asarray(a1)
         mujoco.mj_kinematics(model, data)
         agents, nodes = world.sim.posture()
         want_n = np.reshape(tr.nodes[k], (3, 3))
