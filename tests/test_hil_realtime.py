@@ -45,12 +45,13 @@ def test_balance_succeeds_with_20_percent_loss_both_ways():
     link = {"loss": 0.2, "delay_ms": 5, "jitter_ms": 3, "uplink": True, "seed": 1}
     s, _ = hil.run_hil(sc, clock="realtime", horizon_s=15.0, link=link)
     print("\n20%% loss both ways, 5 ms + U(0, 3) ms, 15 s of balance: success %s, below 2 deg after "
-          "%.2f s, final tilt %.2f deg, %d late ticks (worst lag %.1f ms)" % (
-              s["success"], s["settle_s"], s["final_tilt_deg"], s["late_ticks"], s["max_tick_lag_ms"]))
+          "%.2f s, final tilt %.2f deg, %d late ticks (worst lag %.1f ms); counters complete %.0f ms "
+          "after the last tick" % (s["success"], s["settle_s"], s["final_tilt_deg"], s["late_ticks"],
+                                   s["max_tick_lag_ms"], s["counts_wait_ms"]))
     for r in s["per_robot"]:
-        print("  robot %d: sent %d dropped %d received %d missed %d rejected %d; telemetry taken %d, "
-              "dropped %d" % (r["robot"], r["sent"], r["dropped"], r["received"], r["missed"],
-                              r["rejected"], r["answered"], r["telemetry_dropped"]))
+        print("  robot %d: sent %d dropped %d overtaken %d received %d missed %d rejected %d; telemetry "
+              "taken %d, dropped %d" % (r["robot"], r["sent"], r["dropped"], r["overtaken"], r["received"],
+                                        r["missed"], r["rejected"], r["answered"], r["telemetry_dropped"]))
     assert s["success"], s["failures"]
     # Real time: the link's drops are seeded, but which tick a robot acts on, and how long it
     # holds its wheels, follow the machine's scheduling, and the toggle rule's flips follow
@@ -62,14 +63,19 @@ def test_balance_succeeds_with_20_percent_loss_both_ways():
     # paper's, not a tighter one of ours: below 2 degrees within 15 s, and level at the end.
     assert s["clock"] == "realtime" and s["final_tilt_deg"] < 2.0 and s["settle_s"] < 15.0
     assert s["stays_below_s"] is not None and s["stays_below_s"] < 15.0
+    # the robots' counters are read once each has counted every datagram it was sent (a fixed
+    # 0.1 s linger after the last tick was a wall-clock deadline a loaded machine could miss)
+    assert s["counts_complete"], s["counts_wait_ms"]
     for r in s["per_robot"]:
         assert r["sent"] == 750
         assert 0.1 < r["dropped"] / r["sent"] < 0.3, r
         # every packet the link let through reached the robot: accepted, or rejected as out of
-        # order (overtaken by the next one: only when the host's ticks bunch up under load)
-        # + the ping that learnt its boot nonce, gains, arm, start
+        # order + the ping that learnt its boot nonce, gains, arm, start
         assert r["received"] + r["rejected"] == r["sent"] - r["dropped"] + 4, r
-        assert r["rejected"] <= 8, r
+        # rejected: exactly the packets the link's jitter let a later one overtake. How many
+        # that is follows the machine's speed (only ticks that bunch up under load come within
+        # the 3 ms of jitter of each other), so it is counted, not bounded (it was "<= 8")
+        assert r["rejected"] == r["overtaken"], r
         lost = r["dropped"] + r["rejected"]
         assert lost - 5 <= r["missed"] <= lost, r  # the gaps; drops after the last one unseen
         assert 0.1 < r["telemetry_dropped"] / (r["answered"] + r["telemetry_dropped"]) < 0.3, r

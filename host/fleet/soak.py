@@ -164,6 +164,7 @@ class FirmwareProcess:
         self.out_path = os.path.join(self.dir, "console.txt")
         self._out = open(self.out_path, "wb")
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.datagrams = 0  # sent to the robot by send() (its telemetry's rx + rejected count them)
         self.proc = None
         if started is not None:
             started.append(self)
@@ -221,6 +222,7 @@ class FirmwareProcess:
     # -- packets -------------------------------------------------------------------------------
     def send(self, pkt):
         self.sock.sendto(bytes(pkt), self.addr)
+        self.datagrams += 1
 
     def expect(self, kind, timeout_s=2.0):
         """The next valid packet of wire type `kind` from the robot (others are skipped);

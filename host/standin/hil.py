@@ -123,6 +123,8 @@ class Link:
         self._n = 0
         self.dropped = 0
         self.passed = 0
+        self.overtaken = 0  # packets that left after a later one (a receiver takes them as old)
+        self._out = 0  # the highest number of a packet that has left
         self.last_out = None  # monotonic time the newest packet left the link
 
     def spec(self):
@@ -146,7 +148,12 @@ class Link:
     def due(self, now):
         while self.q and self.q[0][0] <= now:
             self.passed += 1
-            yield heapq.heappop(self.q)[2]
+            _, n, data = heapq.heappop(self.q)
+            if n < self._out:
+                self.overtaken += 1
+            else:
+                self._out = n
+            yield data
 
 
 def link_specs(link):
@@ -393,6 +400,26 @@ class Session:
             if now >= until:
                 return
 
+    def await_counts(self, until):
+        """Real time, at the end of a run: service() until every queued packet is out and each
+        robot's newest telemetry counts every datagram it was sent (rx + rejected), so that its
+        counters are complete; at most until monotonic time `until`. True if they are.
+        Waiting for that, not for a fixed time: on a loaded machine a robot's process, or the
+        last telemetry's way through a lossy uplink, can take longer than any fixed linger."""
+        while True:
+            if all(self._counted(i) for i in range(N_AGENTS)):
+                return True
+            now = time.monotonic()
+            if now >= until:
+                return False
+            self.service(min(until, now + 0.005))
+
+    def _counted(self, i):
+        tel = self.last_tel[i]
+        if self.down[i].q or tel is None:  # (an uplink always holds the next telemetry or so)
+            return False
+        return tel["rx"] + tel["rejected"] >= self.robots[i].datagrams + self.injected[i]
+
     def took(self, i, tel):
         """Robot i's telemetry taken in: the newest, and the worst free heap so far."""
         self.answered[i] += 1
@@ -551,6 +578,8 @@ def run_hil(sc, mode="onboard", horizon_s=None, heap=ROBOT_HEAP, reply_timeout_s
              "injected": ses.injected[i], "free_heap": tel.get("free_heap"),
              "worst_free_heap": ses.worst_free[i], "loop_us": tel.get("loop_us"),
              "state": wire.STATE_NAMES[tel["state"]] if tel else None}
+        if clock == "realtime":
+            d["overtaken"] = ses.down[i].overtaken  # the link's reordering: rejected as old
         if ses.up is not None:
             d["telemetry_dropped"] = ses.up[i].dropped
         per_robot.append(d)
@@ -753,11 +782,10 @@ def _run_realtime(sc, mode, pack, headings, state, meas, host_ctrl, metrics, tra
             on_tick(t, pack, ses)
     wall = time.monotonic() - t0
     # let queued packets out and the last telemetry in, so the robots' counters are complete
-    linger = max(ses.down[i].delay_s + ses.down[i].jitter_s for i in range(N_AGENTS))
-    if ses.up is not None:
-        linger += max(ses.up[i].delay_s + ses.up[i].jitter_s for i in range(N_AGENTS))
-    ses.service(time.monotonic() + linger + 0.1)
-    return {"wall_s": wall, "late_ticks": late, "max_tick_lag_ms": 1000.0 * worst_lag}
+    w1 = time.monotonic()
+    complete = ses.await_counts(w1 + ses.reply_timeout_s)
+    return {"wall_s": wall, "late_ticks": late, "max_tick_lag_ms": 1000.0 * worst_lag,
+            "counts_complete": complete, "counts_wait_ms": 1000.0 * (time.monotonic() - w1)}
 
 
 def max_deviation_m(trace_a, trace_b):
