@@ -136,3 +136,32 @@ def test_the_pull_round_its_node_is_its_gain_times_the_angle_still_to_go():
     want = k.trim_spread_gain * math.radians(5.0)
     assert close(dot(p, rot(r, -math.pi / 2)), want, 1e-9), (p, want)
     assert close(dot(p, r), 0.0, 1e-9), p
+
+
+def test_own_motion_along_its_rod_is_capped_at_the_approach_speed_whatever_the_weight():
+    # far below: the approach speed u is trim_speed (0.1 m/s) inwards; the balancing term goes
+    # into the field weighted trim_weight and is then slowed to u, never sped up (v_max 0.5 so
+    # that the speed limit does not do it instead)
+    u = (N[0] - A0[0], N[1] - A0[1])
+    u = (u[0] / norm(u), u[1] / norm(u))
+    for w, inward in ((0.5, 0.05), (1.5, 0.1), (3.0, 0.1)):
+        v = trim(v_max=0.5, trim_weight=w).step(meas(A0, P["node_z"] - 0.03))
+        assert close(dot(v, u), inward, 1e-9) and close(norm(v), inward, 1e-9), (w, v)
+
+
+def test_it_turns_back_when_towards_lifts_again_and_counts_both_flips():
+    # where towards lowers (rise -1 per metre) it turns round; when the world turns back
+    # (rise +1) so does its belief: two flips, and the node comes up to its height
+    k = trim()
+    u = (N[0] - A0[0], N[1] - A0[1])
+    u = (u[0] / norm(u), u[1] / norm(u))
+    z = P["node_z"] - 0.05
+    for i in range(70):
+        m = meas(A0, z)
+        m.t = i * DT
+        v = k.step(m)
+        z += (-1.0 if i < 30 else 1.0) * dot(v, u) * DT
+        if i == 29:
+            assert k.lifts == -1 and k.flips == 1, (k.g, k.flips)
+    assert k.lifts == 1 and k.flips == 2, (k.g, k.flips)
+    assert abs(z - P["node_z"]) < P["z_tol"], z
