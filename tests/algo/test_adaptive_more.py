@@ -165,3 +165,19 @@ def test_it_turns_back_when_towards_lifts_again_and_counts_both_flips():
             assert k.lifts == -1 and k.flips == 1, (k.g, k.flips)
     assert k.lifts == 1 and k.flips == 2, (k.g, k.flips)
     assert abs(z - P["node_z"]) < P["z_tol"], z
+
+
+def test_within_its_compression_margin_an_outward_push_goes_wholly_round_its_node():
+    # agent 0 8 degrees off its radial line (2.9 cm from its Fig. 10 line, inside the 5 cm
+    # margin), a return between it and its node: Eq. 6's push (0.04 m/s) points straight out,
+    # which would lower the node; all of it is turned round the node, away from the line
+    # (radial share 0, same size), and with that the agent leaves the margin fast enough that
+    # the compression rule adds nothing: the command is the goal term plus the turned push
+    th = math.radians(-8.0)
+    out = (math.cos(th), math.sin(th))  # node projection -> agent
+    a = (N[0] + 0.21 * out[0], N[1] + 0.21 * out[1])
+    t = (out[1], -out[0])  # round the node, away from the line (towards y < 0, own side)
+    v = trim(trim_spread_speed=0.0).step(
+        meas(a, P["node_z"], goal=(2.0, 0.0), obs=((-D * out[0], -D * out[1]),)))
+    want = (P["k3"] + PUSH * t[0], PUSH * t[1])
+    assert close(v[0], want[0], 1e-9) and close(v[1], want[1], 1e-9), (v, want)
