@@ -106,7 +106,7 @@ SCOPES = {
             "firmware/fwconfig.py": ["int_in", "check"],
         },
         "pytest": ["tests/test_firmware_config.py", "tests/test_firmware_safety.py",
-                   "tests/test_firmware_overdue.py",
+                   "tests/test_firmware_overdue.py", "tests/test_firmware_drain.py",
                    "tests/test_firmware.py::test_the_default_timeout_stops_the_motors_250_ms_after_the_last_setpoint",
                    "tests/test_firmware.py::test_no_packet_for_longer_than_timeout_stops_the_wheels",
                    "tests/test_firmware.py::test_in_lockstep_datagrams_that_are_no_setpoint_do_not_hold_off_the_timeout",
