@@ -181,3 +181,25 @@ def test_within_its_compression_margin_an_outward_push_goes_wholly_round_its_nod
         meas(a, P["node_z"], goal=(2.0, 0.0), obs=((-D * out[0], -D * out[1]),)))
     want = (P["k3"] + PUSH * t[0], PUSH * t[1])
     assert close(v[0], want[0], 1e-9) and close(v[1], want[1], 1e-9), (v, want)
+
+
+def test_nearly_head_on_it_still_steps_to_its_own_side():
+    # 10 degrees to the right of the goal: Eq. 6 pushes back and a little to the left, but the
+    # sideways share is under 0.3 of the backward one (head on): the agent steps to its own side
+    # of its line (the right, for agent 0 here), with all of the push's size
+    p = push({}, rot(G, math.radians(-10.0)))
+    assert close(dot(p, G), 0.0, 1e-9) and close(dot(p, LEFT), -PUSH, 1e-9), (p, PUSH)
+
+
+def test_a_rise_its_own_held_motion_explains_is_no_push():
+    # a lost packet: 0.3 s without a measurement, the robot held 0.1 m/s inwards for hold_s
+    # (0.25 s): 2.5 cm of own motion, which at the prior gain (0.5) lifts the node 1.25 cm. A
+    # rise of just that is own doing, not a push, although it is over trim_jump (2 cm) of nothing
+    k = trim()
+    z = P["node_z"] - 0.05
+    k.step(meas(A0, z))
+    ds = k.trim_speed * k.hold_s
+    m = meas(A0, z + k.trim_prior * ds)
+    m.t = 0.3
+    k.step(m)
+    assert k.jumps == 0 and k.sxx > 0.0 and close(k.g, k.trim_prior, 1e-9), (k.jumps, k.g)
