@@ -203,3 +203,13 @@ def test_a_rise_its_own_held_motion_explains_is_no_push():
     m.t = 0.3
     k.step(m)
     assert k.jumps == 0 and k.sxx > 0.0 and close(k.g, k.trim_prior, 1e-9), (k.jumps, k.g)
+
+
+def test_carrying_it_caps_only_its_own_motion_along_the_rod_not_the_goal_term():
+    # far below, the goal far along +x: the command is the goal term (k3 along x) plus own
+    # motion along the rod capped at the approach speed u (trim_speed), the goal term untouched
+    u = (N[0] - A0[0], N[1] - A0[1])
+    u = (u[0] / norm(u), u[1] / norm(u))
+    v = trim(v_max=0.5, trim_spread_speed=0.0).step(meas(A0, P["node_z"] - 0.03, goal=(2.0, 0.0)))
+    own = (v[0] - P["k3"], v[1])
+    assert close(own[0], 0.1 * u[0], 1e-9) and close(own[1], 0.1 * u[1], 1e-9), (v, own)
