@@ -44,7 +44,7 @@ import numpy as np
 
 from shared_algo.params import N_AGENTS
 from sim_harness.worlds.kinematics import Pack
-from sim_harness.worlds.statics import load_frame
+from sim_harness.worlds.statics import ground_failures, load_frame
 
 SOLREF = "0.002 1"
 SOLIMP = "0.99 0.999 0.0001"
@@ -457,12 +457,7 @@ class MujocoWorld(Pack):
 
     def physical_failures(self):
         """"tipped" and/or "slid" as MuJoCo showed them (the class's text)."""
-        out = []
-        if self.first_tip_s is not None:
-            out.append("tipped")
-        if self.first_slide_s is not None:
-            out.append("slid")
-        return out
+        return ground_failures(self.first_tip_s, self.first_slide_s)
 
     def ground_summary(self):
         """JSON-ready figures of the robots' ground in this run (the class's text)."""

@@ -47,6 +47,12 @@ _NODE = np.array([i >> 1 for i in range(N_AGENTS)])
 _Z = np.array([0.0, 0.0, 1.0])
 
 
+
+def ground_failures(first_tip_s, first_slide_s):
+    """The failure kinds of a run whose robots first tipped / slid at these times (None: never):
+    "tipped" and/or "slid", in that order (the statics' and MuJoCo's verdicts alike)."""
+    return [kind for kind, t in (("tipped", first_tip_s), ("slid", first_slide_s)) if t is not None]
+
 class Statics:
     """The statics of one posture.
 
@@ -355,12 +361,7 @@ class RodWatch:
             self._world_gap_sq += gap * gap
 
     def failures(self):
-        out = []
-        if self.first_tip_s is not None:
-            out.append("tipped")
-        if self.first_slide_s is not None:
-            out.append("slid")
-        return out
+        return ground_failures(self.first_tip_s, self.first_slide_s)
 
     def summary(self):
         """JSON-ready figures of the run (None where nothing was observed)."""
