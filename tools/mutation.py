@@ -134,7 +134,8 @@ SCOPES = {
         },
         # in-process, on a captured socket (the end-to-end tests of tests/test_relay_hardening.py,
         # the real `pack relay` over loopback, take 20 s: too slow for 500 mutants)
-        "pytest": ["tests/test_relay_guard*.py", "tests/test_relay_stops.py", "tests/test_relay.py"],
+        "pytest": ["tests/test_relay_guard*.py", "tests/test_relay_stops.py", "tests/test_relay.py",
+                   "tests/test_relay_schedule.py"],
         "micropython": [],
     },
 }
