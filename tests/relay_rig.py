@@ -11,6 +11,7 @@ The scene holds still (the `balance` scenario's start) unless `bodies_fn` says o
 robot's measurement is the same from frame to frame but for its time stamp. Every wait is bounded;
 the relay is ended (SIGTERM, then SIGKILL) by its pid.
 """
+import gc
 import os
 import signal
 import socket
@@ -94,6 +95,13 @@ class RelayRig:
         self.close()
 
     def start(self):
+        # the stand-in Motive streams from a thread of this (the test's) process: a collection of
+        # everything earlier tests left in it would stall its frames, and so the relay, for up to
+        # a second late in a whole suite (seen once, 1.2 s). The objects alive now are left out
+        # of the collections until close() (gc.freeze); what the run makes is still collected.
+        gc.collect()
+        gc.freeze()
+        self._frozen = True
         self.fake = FakeMotive(self._bodies_fn, version=self.version, rate_hz=self.rate_hz, command_port=0,
                                data_port=0, multicast=False, interface=LO).start(self.duration_s + 10)
         for _ in range(6):
@@ -131,6 +139,9 @@ class RelayRig:
         assert self.wait(lambda: min(self.count(i) for i in range(6)) >= 5, 20), (self.counts(), self.stderr())
 
     def close(self):
+        if getattr(self, "_frozen", False):
+            gc.unfreeze()
+            self._frozen = False
         if self.proc is not None and self.proc.poll() is None:
             os.kill(self.proc.pid, signal.SIGTERM)
             try:
