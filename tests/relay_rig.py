@@ -142,13 +142,8 @@ class RelayRig:
         if getattr(self, "_frozen", False):
             gc.unfreeze()
             self._frozen = False
-        if self.proc is not None and self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(10)
+        if self.proc is not None:
+            waiting.end_process(self.proc)
         self._stop.set()
         for t in self._threads:
             t.join(5)

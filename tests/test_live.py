@@ -7,7 +7,6 @@ slow the run. Every process is ended by its pid, every wait bounded."""
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -65,13 +64,7 @@ class Pack:
         return next((x for x in self.lines if x.startswith(prefix)), None)
 
     def close(self):
-        if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(10)
+        waiting.end_process(self.proc)
 
 
 def by_tick(client):

@@ -3,8 +3,12 @@
     wait_until(lambda: fake.clients == [], 5.0, "the fake to drop the client")
     wait_queued(sock, 10)      # 10 datagrams wait in sock's receive queue (none taken)
     wait_read(port)            # nothing waits any more at the UDP socket on 127.0.0.1:port
+    end_process(proc)          # SIGTERM a process this test started, SIGKILL if it lingers
 """
+import os
+import signal
 import socket
+import subprocess
 import time
 
 SO_PEEK_OFF = getattr(socket, "SO_PEEK_OFF", 42)  # Linux; Python names it from 3.13
@@ -86,3 +90,16 @@ def recv_stamped(sock, timeout_s, size=2048):
             sec, ns = struct.unpack("@qq", payload[:16])
             t = sec + ns * 1e-9
     return data, t
+
+
+def end_process(proc, timeout_s=10.0):
+    """End a process this test started, by its pid: SIGTERM (as Ctrl-C would), then SIGKILL if
+    it has not ended within timeout_s. Nothing if it has ended already."""
+    if proc.poll() is not None:
+        return
+    os.kill(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout_s)
